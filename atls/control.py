@@ -1,0 +1,145 @@
+"""Computed-torque control (8) with torque saturation (6), as a MuJoCo control callback.
+
+:class:`ControlCallback` is the 1 kHz sample-and-hold controller: it has the
+``(model, data)`` signature of ``mujoco.set_mjcb_control``, recomputes only at
+its sampling instants and holds ``data.ctrl`` in between.  MuJoCo calls it once
+per forward pass: once per step under Euler, four times under RK4 (at t, t+h/2,
+t+h/2, t+h).  Two tests decide whether a call is a sampling instant:
+the model's clock sensor equals ``data.time`` only in the forward pass that
+starts a step (the RK4 stages skip sensors, so the call at t+h, which has the
+same time as the next sample, still sees the stale clock), and a sample
+counter against ``data.time`` with a tolerance of a quarter physics step.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from atls.log import Log
+from atls.noise import Sensor
+from atls.paths import Path, joint_reference
+from atls.robots import InverseDynamics, Limits
+from atls.scalers import Scaler
+from atls.timelaws import TimeLaw
+
+__all__ = ["ComputedTorque", "ControlCallback"]
+
+
+class ComputedTorque:
+    """Eq. (8): ``tau = H(q_d) qddot_d + c(q_d, qdot_d) + F qdot_d + g(q_d) + Kp e + Kv edot``,
+    ``e = q_d - q``; then (6): each ``tau_i`` clipped to ``[tau_min_i, tau_max_i]``.
+    """
+
+    def __init__(self, dynamics: InverseDynamics, limits: Limits, kp: np.ndarray, kv: np.ndarray,
+                 saturate: bool = True) -> None:
+        self.dynamics = dynamics
+        self.kp = np.asarray(kp, dtype=float)
+        self.kv = np.asarray(kv, dtype=float)
+        self.tau_min = limits.tau_min.copy()
+        self.tau_max = limits.tau_max.copy()
+        self.saturate = saturate
+        self.tau = np.zeros(len(self.kp))
+
+    def command(self, ref: np.ndarray, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        """The unsaturated torque (8) as a new array; ``ref = [q_d, qdot_d, qddot_d]``."""
+        tau = self.dynamics.tau(ref[0], ref[1], ref[2])
+        tau += self.kp * (ref[0] - q)
+        tau += self.kv * (ref[1] - qdot)
+        return tau
+
+    def saturated(self, tau_cmd: np.ndarray) -> np.ndarray:
+        """Eq. (6), into the reused buffer ``self.tau``."""
+        out = self.tau
+        if self.saturate:
+            np.minimum(tau_cmd, self.tau_max, out=out)
+            np.maximum(out, self.tau_min, out=out)
+        else:
+            np.copyto(out, tau_cmd)
+        return out
+
+
+class ControlCallback:
+    """Sample-and-hold controller: scaler -> path -> computed torque -> ``data.ctrl``, and the log row.
+
+    ``actuator_joint[a]`` and ``actuator_gear[a]`` map joint torques to the
+    controls of the model's motors (``ctrl[a] = tau[j] / gear``).
+    """
+
+    def __init__(
+        self,
+        scaler: Scaler,
+        timelaw: TimeLaw,
+        path: Path,
+        controller: ComputedTorque,
+        sensor: Sensor,
+        log: Log,
+        T: float,
+        h: float,
+        clock_adr: int,
+        actuator_joint: np.ndarray,
+        actuator_gear: np.ndarray,
+        t0: float = 0.0,
+    ) -> None:
+        self.scaler = scaler
+        self.timelaw = timelaw
+        self.path = path
+        self.controller = controller
+        self.sensor = sensor
+        self.log = log
+        self.T = T
+        self.tol = 0.25 * h
+        self.clock_adr = clock_adr
+        self.t0 = t0
+        n = path.n
+        self._identity = bool(
+            np.array_equal(actuator_joint, np.arange(n)) and np.all(actuator_gear == 1.0)
+        )
+        self.actuator_joint = np.asarray(actuator_joint)
+        self.actuator_gear = np.asarray(actuator_gear, dtype=float)
+        self._g = np.zeros((3, n))
+        self._ref = np.zeros((3, n))
+        self.k = 0
+        self.calls = 0
+
+    def reset(self) -> None:
+        self.k = 0
+        self.calls = 0
+        self.scaler.reset()
+
+    def __call__(self, model, data) -> None:
+        self.calls += 1
+        t = data.time
+        if data.sensordata[self.clock_adr] != t:
+            return  # an RK4 intermediate stage: hold
+        k = self.k
+        if k >= self.log.n_samples or t < self.t0 + k * self.T - self.tol:
+            return  # between sampling instants: hold
+        qpos, qvel = data.qpos, data.qvel
+        q, qdot = self.sensor.measure(k, qpos, qvel)
+        ps = self.scaler.sample(k, t, q, qdot)
+        ref = joint_reference(self.path, ps.x, ps.xdot, ps.xddot, self._g, self._ref)
+        tau_cmd = self.controller.command(ref, q, qdot)
+        tau = self.controller.saturated(tau_cmd)
+        if self._identity:
+            data.ctrl[:] = tau
+        else:
+            data.ctrl[:] = tau[self.actuator_joint] / self.actuator_gear
+
+        log = self.log
+        b = ps.bounds
+        r, rdot, _ = self.timelaw.evaluate(t)  # the nominal law, for the log
+        log.scalars[k] = (t, r, rdot, ps.x, ps.xdot, ps.xddot, b[0], b[1], b[2], b[3])
+        v = log.vectors
+        v["q"][k] = qpos
+        v["qdot"][k] = qvel
+        v["q_meas"][k] = q
+        v["qdot_meas"][k] = qdot
+        v["q_d"][k] = ref[0]
+        v["qdot_d"][k] = ref[1]
+        v["qddot_d"][k] = ref[2]
+        v["tau_cmd"][k] = tau_cmd
+        v["tau"][k] = tau
+        if ps.infeasible:
+            log._infeasible[k] = True
+        log.length = k + 1
+        self.k = k + 1

@@ -1,0 +1,207 @@
+"""Robots: one model file, loaded by MuJoCo (the plant) and by Pinocchio (the KBE).
+
+The dynamics of eq. (5), ``tau = H(q) qddot + c(q, qdot) + F qdot + g(q)``, come
+from Pinocchio's RNEA plus the viscous friction ``F`` read from the model's
+joint damping (RNEA itself ignores damping).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+
+__all__ = ["Limits", "Robot", "InverseDynamics", "load_robot", "VELOCITY_LIMIT_NUMERIC", "CLOCK_SENSOR"]
+
+VELOCITY_LIMIT_NUMERIC = "atls_velocity_limit"
+"""Name of the MJCF ``<custom><numeric>`` holding the joint velocity bounds."""
+
+CLOCK_SENSOR = "atls_clock"
+"""Clock sensor added to the plant model; the control callback uses it to tell
+the real state at the start of a step from the intermediate RK4 stages."""
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Torque bounds (6) and joint-velocity bounds (7), one entry per joint."""
+
+    tau_min: np.ndarray
+    tau_max: np.ndarray
+    qdot_min: np.ndarray
+    qdot_max: np.ndarray
+
+    def problems(self) -> list[str]:
+        """What makes these limits unusable (empty when they are fine)."""
+        out = []
+        for name in ("tau_min", "tau_max", "qdot_min", "qdot_max"):
+            value = getattr(self, name)
+            if np.any(np.isnan(value)):
+                out.append(f"{name} holds NaN")
+        if np.any(self.tau_min >= 0):
+            out.append("tau_min must be < 0 for every joint")
+        if np.any(self.tau_max <= 0):
+            out.append("tau_max must be > 0 for every joint")
+        if np.any(self.qdot_min >= 0):
+            out.append("qdot_min must be < 0 for every joint")
+        if np.any(self.qdot_max <= 0):
+            out.append("qdot_max must be > 0 for every joint")
+        if not np.all(np.isfinite(self.tau_min)) or not np.all(np.isfinite(self.tau_max)):
+            out.append("torque bounds must be finite")
+        return out
+
+
+@dataclass
+class Robot:
+    """A robot as both libraries see it, with its limits.
+
+    ``mj_model`` is the plant (with the clock sensor added); ``pin_model`` is
+    built from the same file.  Joints are in the same order in both.
+    """
+
+    name: str
+    model_path: Path
+    mj_model: mujoco.MjModel
+    pin_model: pin.Model
+    friction: np.ndarray
+    limits: Limits
+    joint_names: tuple[str, ...]
+    clock_adr: int
+    extras: dict = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return len(self.joint_names)
+
+
+class InverseDynamics:
+    """Eq. (5) by Pinocchio: ``tau = rnea(q, v, a) + F v``; buffers allocated once.
+
+    ``inertia_times(q, a)`` is ``H(q) a`` (one RNEA on a copy of the model with
+    zero gravity, ``v = 0``), the ``b1`` of eq. (10) when ``a = Gamma'``.
+    """
+
+    def __init__(self, robot: Robot) -> None:
+        self.model = robot.pin_model
+        self.data = self.model.createData()
+        self.model_h = copy.deepcopy(robot.pin_model)
+        self.model_h.gravity = pin.Motion.Zero()
+        self.data_h = self.model_h.createData()
+        self.friction = robot.friction.copy()
+        self._zero = np.zeros(robot.n)
+
+    def tau(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """``H(q) a + c(q, v) + F v + g(q)`` as a new array."""
+        out = pin.rnea(self.model, self.data, q, v, a)
+        out += self.friction * v
+        return out
+
+    def inertia_times(self, q: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """``H(q) a`` as a new array."""
+        return pin.rnea(self.model_h, self.data_h, q, self._zero, a)
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        return pin.crba(self.model, self.data, q).copy()
+
+    def bias(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """``c(q, v) + g(q)`` (without friction)."""
+        return pin.rnea(self.model, self.data, q, v, self._zero).copy()
+
+
+def _joint_limits_from_mujoco(m: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
+    """Per-joint torque bounds from the actuators (ctrl or force range times gear)."""
+    n = m.njnt
+    lo = np.full(n, np.nan)
+    hi = np.full(n, np.nan)
+    for a in range(m.nu):
+        if m.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT:
+            continue
+        j = m.actuator_trnid[a, 0]
+        gear = m.actuator_gear[a, 0]
+        rng = None
+        if m.actuator_forcelimited[a]:
+            rng = m.actuator_forcerange[a]
+        elif m.actuator_ctrllimited[a]:
+            rng = m.actuator_ctrlrange[a] * gear
+        if rng is not None:
+            lo[j], hi[j] = min(rng), max(rng)
+    for j in range(n):
+        if np.isnan(lo[j]) and m.jnt_actfrclimited[j]:
+            lo[j], hi[j] = m.jnt_actfrcrange[j]
+    return lo, hi
+
+
+def _velocity_limits_from_mujoco(m: mujoco.MjModel) -> np.ndarray:
+    for i in range(m.nnumeric):
+        if mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_NUMERIC, i) == VELOCITY_LIMIT_NUMERIC:
+            adr, size = m.numeric_adr[i], m.numeric_size[i]
+            data = np.array(m.numeric_data[adr : adr + size], dtype=float)
+            if size == m.njnt:
+                return data
+    return np.full(m.njnt, np.nan)
+
+
+def _add_clock(spec: mujoco.MjSpec) -> None:
+    sensor = spec.add_sensor()
+    sensor.type = mujoco.mjtSensor.mjSENS_CLOCK
+    sensor.name = CLOCK_SENSOR
+
+
+def load_robot(
+    model_path: str | Path,
+    *,
+    tau_max: np.ndarray | None = None,
+    tau_min: np.ndarray | None = None,
+    qdot_max: np.ndarray | None = None,
+    qdot_min: np.ndarray | None = None,
+    timestep: float | None = None,
+    integrator: str | None = None,
+) -> Robot:
+    """Load an MJCF model into MuJoCo and Pinocchio.
+
+    Limits come from the model (actuator ranges; the ``atls_velocity_limit``
+    numeric); any given argument overrides them.  A missing lower bound is the
+    negated upper one.  The caller checks ``robot.limits.problems()``.
+    """
+    path = Path(model_path)
+    spec = mujoco.MjSpec.from_file(str(path))
+    _add_clock(spec)
+    if timestep is not None:
+        spec.option.timestep = timestep
+    if integrator is not None:
+        spec.option.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{integrator.upper()}")
+    mj_model = spec.compile()
+    pin_model = pin.buildModelFromMJCF(str(path))
+    # Pinocchio's MJCF reader ignores <option gravity>.
+    pin_model.gravity = pin.Motion(np.asarray(mj_model.opt.gravity, dtype=float), np.zeros(3))
+
+    names = tuple(mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(mj_model.njnt))
+    pin_names = tuple(pin_model.names[1:])
+    if names != pin_names:
+        raise ValueError(f"{path}: MuJoCo joints {names} and Pinocchio joints {pin_names} differ")
+    if mj_model.nq != mj_model.nv or pin_model.nq != pin_model.nv:
+        raise ValueError(f"{path}: only 1-DoF joints (hinge, slide) are supported")
+
+    lo, hi = _joint_limits_from_mujoco(mj_model)
+    vmax = _velocity_limits_from_mujoco(mj_model)
+    tmax = np.asarray(tau_max, dtype=float) if tau_max is not None else hi
+    tmin = np.asarray(tau_min, dtype=float) if tau_min is not None else (
+        lo if tau_max is None else -tmax
+    )
+    vmx = np.asarray(qdot_max, dtype=float) if qdot_max is not None else vmax
+    vmn = np.asarray(qdot_min, dtype=float) if qdot_min is not None else -vmx
+    limits = Limits(tmin.copy(), tmax.copy(), vmn.copy(), vmx.copy())
+    clock = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_SENSOR, CLOCK_SENSOR)
+    return Robot(
+        name=spec.modelname or path.stem,
+        model_path=path,
+        mj_model=mj_model,
+        pin_model=pin_model,
+        friction=np.array(mj_model.dof_damping, dtype=float),
+        limits=limits,
+        joint_names=names,
+        clock_adr=int(mj_model.sensor_adr[clock]),
+    )

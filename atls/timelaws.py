@@ -1,0 +1,141 @@
+"""Time-laws ``r(t)`` with ``rdot(t)`` and ``rddot(t)``, eq. (2): the nominal, possibly
+unfeasible, longitudinal time-law that the scaler filters.
+
+Both kinds are data: a piecewise polynomial (the paper's eq. (32) is one) and a
+trapezoidal velocity profile.  After its last segment a time-law holds its end value.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from typing import Protocol, Sequence
+
+__all__ = ["TimeLaw", "PiecewisePolynomial", "Trapezoidal", "paper_timelaw"]
+
+
+class TimeLaw(Protocol):
+    t_end: float
+    """Time at which ``r`` reaches its final value."""
+    r_end: float
+
+    def evaluate(self, t: float) -> tuple[float, float, float]:
+        """``(r(t), rdot(t), rddot(t))``."""
+        ...
+
+
+class PiecewisePolynomial:
+    """``r(t) = scale * sum_j c[i][j] (t' - b_i)^j`` on ``[b_i, b_{i+1})``, ``t' = t / time_scale``.
+
+    ``breaks`` has one entry more than ``coefficients``.  ``rdot`` may jump at a
+    break (the paper's (32) jumps at t = 6 s); it is right-continuous.
+    ``time_scale < 1`` plays the law faster.  Before ``breaks[0]`` r is held at
+    its first value, after ``breaks[-1]`` at its last value.
+    """
+
+    def __init__(
+        self,
+        breaks: Sequence[float],
+        coefficients: Sequence[Sequence[float]],
+        scale: float = 1.0,
+        time_scale: float = 1.0,
+    ) -> None:
+        if len(breaks) != len(coefficients) + 1 or len(coefficients) == 0:
+            raise ValueError("breaks must have exactly one entry more than coefficients")
+        if any(b1 <= b0 for b0, b1 in zip(breaks, breaks[1:])):
+            raise ValueError("breaks must be strictly increasing")
+        if not (time_scale > 0 and math.isfinite(time_scale)):
+            raise ValueError("time_scale must be a finite positive number")
+        self.breaks = [float(b) for b in breaks]
+        self.coefficients = [[float(c) * scale for c in seg] for seg in coefficients]
+        self.time_scale = float(time_scale)
+        self.t_end = self.breaks[-1] * self.time_scale
+        self.r_end = self._poly(len(self.coefficients) - 1, self.breaks[-1] - self.breaks[-2])[0]
+        self.r_start = self._poly(0, 0.0)[0]
+
+    def _poly(self, i: int, tau: float) -> tuple[float, float, float]:
+        r = rd = rdd = 0.0
+        p = 1.0  # tau**j
+        c = self.coefficients[i]
+        for j, cj in enumerate(c):
+            r += cj * p
+            if j >= 1:
+                rd += j * cj * (tau ** (j - 1))
+            if j >= 2:
+                rdd += j * (j - 1) * cj * (tau ** (j - 2))
+            p *= tau
+        return r, rd, rdd
+
+    def evaluate(self, t: float) -> tuple[float, float, float]:
+        s = self.time_scale
+        tt = t / s
+        if tt >= self.breaks[-1]:
+            return self.r_end, 0.0, 0.0
+        if tt < self.breaks[0]:
+            return self.r_start, 0.0, 0.0
+        i = bisect.bisect_right(self.breaks, tt) - 1
+        r, rd, rdd = self._poly(i, tt - self.breaks[i])
+        return r, rd / s, rdd / (s * s)
+
+
+class Trapezoidal:
+    """Rest-to-rest trapezoidal velocity profile from ``start`` to ``end``.
+
+    Accelerates at ``accel`` to ``velocity``, cruises, decelerates at ``decel``
+    (default ``accel``); a triangle when the distance is too short to cruise.
+    Starts at ``t_start``.
+    """
+
+    def __init__(
+        self,
+        end: float,
+        velocity: float,
+        accel: float,
+        start: float = 0.0,
+        decel: float | None = None,
+        t_start: float = 0.0,
+    ) -> None:
+        decel = accel if decel is None else decel
+        if not (velocity > 0 and accel > 0 and decel > 0):
+            raise ValueError("velocity, accel and decel must be positive")
+        if not end > start:
+            raise ValueError("end must be greater than start")
+        self.start, self.end = float(start), float(end)
+        d = self.end - self.start
+        v = float(velocity)
+        # distance of the two ramps at the cruise speed v
+        if v * v / (2 * accel) + v * v / (2 * decel) > d:
+            v = math.sqrt(2 * d * accel * decel / (accel + decel))
+        self.v, self.a, self.dec = v, float(accel), float(decel)
+        self.t0 = float(t_start)
+        self.t1 = v / accel
+        self.t3 = v / decel
+        self.t2 = (d - v * v / (2 * accel) - v * v / (2 * decel)) / v
+        self.t_end = self.t0 + self.t1 + self.t2 + self.t3
+        self.r_end = self.end
+
+    def evaluate(self, t: float) -> tuple[float, float, float]:
+        tau = t - self.t0
+        if tau <= 0.0:
+            return self.start, 0.0, 0.0
+        if tau < self.t1:
+            return self.start + 0.5 * self.a * tau * tau, self.a * tau, self.a
+        tau -= self.t1
+        x1 = self.start + 0.5 * self.a * self.t1 * self.t1
+        if tau < self.t2:
+            return x1 + self.v * tau, self.v, 0.0
+        tau -= self.t2
+        x2 = x1 + self.v * self.t2
+        if tau < self.t3:
+            return x2 + self.v * tau - 0.5 * self.dec * tau * tau, self.v - self.dec * tau, -self.dec
+        return self.end, 0.0, 0.0
+
+
+def paper_timelaw(time_scale: float = 1.0) -> PiecewisePolynomial:
+    """Eq. (32): ``pi/12 t^2`` on [0, 2], ``pi/3 (t - 1)`` on [2, 6], ``pi/6 (t + 4)`` on [6, 8]."""
+    return PiecewisePolynomial(
+        breaks=[0.0, 2.0, 6.0, 8.0],
+        coefficients=[[0.0, 0.0, 1.0 / 12.0], [1.0 / 3.0, 1.0 / 3.0], [5.0 / 3.0, 1.0 / 6.0]],
+        scale=math.pi,
+        time_scale=time_scale,
+    )
