@@ -15,6 +15,7 @@ import numpy as np
 from atls.filter import Bounds
 from atls.paths import Path
 from atls.robots import InverseDynamics, Limits
+from atls.scalers import CTTerms
 
 __all__ = ["KBE", "acceleration_bounds", "velocity_bound"]
 
@@ -104,6 +105,11 @@ class KBE:
         self.g = np.zeros((3, path.n))
         self.b1 = np.zeros(path.n)
         self.b2 = np.zeros(path.n)
+        self.qdot_d = np.zeros(path.n)
+
+    def terms(self) -> CTTerms:
+        """The computed-torque terms of the last ``evaluate`` (for the controller to reuse)."""
+        return CTTerms(self.g, self.qdot_d, self.b1, self.b2)
 
     def evaluate(self, x: float, xdot: float, q: np.ndarray, qdot: np.ndarray) -> Bounds:
         g = self.path.evaluate(x, self.g)
@@ -113,7 +119,7 @@ class KBE:
         b2 = self.dynamics.tau(g0, v, g2 * (xdot * xdot))  # eq. (11), model terms
         b2 += self.kp * (g0 - q)
         b2 += self.kv * (v - qdot)
-        self.b1, self.b2 = b1, b2
+        self.b1, self.b2, self.qdot_d = b1, b2, v
         u_min, u_max = acceleration_bounds(b1.tolist(), b2.tolist(), self.tau_min, self.tau_max)
         v_max = velocity_bound(g1.tolist(), self.qdot_min, self.qdot_max)
         return Bounds(u_min, u_max, 0.0, v_max)

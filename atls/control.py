@@ -20,7 +20,6 @@ from atls.noise import Sensor
 from atls.paths import Path, joint_reference
 from atls.robots import InverseDynamics, Limits
 from atls.scalers import Scaler
-from atls.timelaws import TimeLaw
 
 __all__ = ["ComputedTorque", "ControlCallback"]
 
@@ -47,6 +46,12 @@ class ComputedTorque:
         tau += self.kv * (ref[1] - qdot)
         return tau
 
+    @staticmethod
+    def command_from_terms(b1: np.ndarray, b2: np.ndarray, xddot: float) -> np.ndarray:
+        """The same law (8) written as (9), ``tau = b1 xddot + b2``, from terms a KBE computed
+        at this sample (the paper's point that the KBE reuses the controller's terms)."""
+        return b1 * xddot + b2
+
     def saturated(self, tau_cmd: np.ndarray) -> np.ndarray:
         """Eq. (6), into the reused buffer ``self.tau``."""
         out = self.tau
@@ -68,7 +73,6 @@ class ControlCallback:
     def __init__(
         self,
         scaler: Scaler,
-        timelaw: TimeLaw,
         path: Path,
         controller: ComputedTorque,
         sensor: Sensor,
@@ -81,7 +85,6 @@ class ControlCallback:
         t0: float = 0.0,
     ) -> None:
         self.scaler = scaler
-        self.timelaw = timelaw
         self.path = path
         self.controller = controller
         self.sensor = sensor
@@ -117,8 +120,18 @@ class ControlCallback:
         qpos, qvel = data.qpos, data.qvel
         q, qdot = self.sensor.measure(k, qpos, qvel)
         ps = self.scaler.sample(k, t, q, qdot)
-        ref = joint_reference(self.path, ps.x, ps.xdot, ps.xddot, self._g, self._ref)
-        tau_cmd = self.controller.command(ref, q, qdot)
+        ref = self._ref
+        terms = ps.terms
+        if terms is None:
+            joint_reference(self.path, ps.x, ps.xdot, ps.xddot, self._g, ref)
+            tau_cmd = self.controller.command(ref, q, qdot)
+        else:
+            g = terms.g
+            ref[0] = g[0]
+            ref[1] = terms.qdot_d
+            np.multiply(g[2], ps.xdot * ps.xdot, out=ref[2])
+            ref[2] += g[1] * ps.xddot
+            tau_cmd = self.controller.command_from_terms(terms.b1, terms.b2, ps.xddot)
         tau = self.controller.saturated(tau_cmd)
         if self._identity:
             data.ctrl[:] = tau
@@ -127,8 +140,7 @@ class ControlCallback:
 
         log = self.log
         b = ps.bounds
-        r, rdot, _ = self.timelaw.evaluate(t)  # the nominal law, for the log
-        log.scalars[k] = (t, r, rdot, ps.x, ps.xdot, ps.xddot, b[0], b[1], b[2], b[3])
+        log.scalars[k] = (t, ps.r, ps.rdot, ps.x, ps.xdot, ps.xddot, b[0], b[1], b[2], b[3])
         v = log.vectors
         v["q"][k] = qpos
         v["qdot"][k] = qvel

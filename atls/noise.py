@@ -78,7 +78,8 @@ class Sensor:
             self.dropouts += 1
             np.copyto(q, self._last_q)
             np.copyto(qdot, self._last_qdot)
-        else:
-            np.copyto(self._last_q, q)
-            np.copyto(self._last_qdot, qdot)
+            return q, qdot
+        # the buffers swap roles: this sample's measurement is the next one's fallback
+        self.q, self._last_q = self._last_q, q
+        self.qdot, self._last_qdot = self._last_qdot, qdot
         return q, qdot

@@ -84,7 +84,7 @@ def run(experiment: Experiment, spec: RunSpec, prepared: Setup | None = None) ->
     log = Log(n_samples, robot.n, e.sample_time, plant.h)
     sensor = Sensor(robot.n, n_samples, spec.noise)
     callback = ControlCallback(
-        scaler, s.timelaw, s.path, controller, sensor, log, e.sample_time, plant.h,
+        scaler, s.path, controller, sensor, log, e.sample_time, plant.h,
         robot.clock_adr, plant.actuator_joint, plant.actuator_gear,
     )
     g = np.zeros((3, robot.n))

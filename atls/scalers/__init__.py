@@ -18,20 +18,36 @@ from atls.paths import Path
 from atls.robots import InverseDynamics, Limits, Robot
 from atls.timelaws import TimeLaw
 
-__all__ = ["PathSample", "Scaler", "ScalerContext", "register", "build", "names", "NO_BOUNDS"]
+__all__ = ["CTTerms", "PathSample", "Scaler", "ScalerContext", "register", "build", "names", "NO_BOUNDS"]
 
 NO_BOUNDS = Bounds(float("nan"), float("nan"), float("nan"), float("nan"))
 """Logged by scalers that compute no bounds."""
 
 
+class CTTerms(NamedTuple):
+    """Terms of the computed-torque law already evaluated at this sample's ``(x, xdot)``
+    and measured state: ``g = [Gamma, Gamma', Gamma'']``, ``qdot_d = Gamma' xdot``,
+    and ``b1``, ``b2`` of eqs. (10)-(11), so that (8) is ``tau = b1 xddot + b2`` (9)."""
+
+    g: np.ndarray
+    qdot_d: np.ndarray
+    b1: np.ndarray
+    b2: np.ndarray
+
+
 class PathSample(NamedTuple):
-    """The path motion for one control sample, with the bounds it was made under."""
+    """The path motion for one control sample, the nominal reference ``(r, rdot)``
+    it was made from, the bounds it was made under, and (from KBE-based scalers)
+    the computed-torque terms, which the controller then reuses."""
 
     x: float
     xdot: float
     xddot: float
+    r: float
+    rdot: float
     bounds: Bounds = NO_BOUNDS
     infeasible: bool = False
+    terms: CTTerms | None = None
 
 
 class Scaler(Protocol):

@@ -42,4 +42,4 @@ class ATLSScaler:
         bounds = self.kbe.evaluate(f.x, f.xdot, q, qdot)
         r, rdot, _ = self.timelaw.evaluate(t)
         s = f.step(r, rdot, bounds)
-        return PathSample(s.x, s.xdot, s.xddot, bounds, s.infeasible)
+        return PathSample(s.x, s.xdot, s.xddot, r, rdot, bounds, s.infeasible, self.kbe.terms())

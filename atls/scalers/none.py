@@ -23,4 +23,4 @@ class NoScaler:
 
     def sample(self, k: int, t: float, q: np.ndarray, qdot: np.ndarray) -> PathSample:
         r, rdot, rddot = self.timelaw.evaluate(t)
-        return PathSample(r, rdot, rddot)
+        return PathSample(r, rdot, rddot, r, rdot)

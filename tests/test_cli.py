@@ -1,0 +1,92 @@
+"""`atls run` outputs: table, summary.json schema, refusal to overwrite, --force, atomic writes."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from atls.cli import main
+from atls.config import REPO_ROOT
+
+PAPER_TEXT = (REPO_ROOT / "experiments" / "paper_cartesian.toml").read_text()
+
+
+def short_config(tmp_path, duration=0.5, name="short"):
+    text = PAPER_TEXT.replace("duration = 14.0", f"duration = {duration}").replace(
+        'name = "paper_cartesian"', f'name = "{name}"').replace(
+        '"../models/cartesian_planar.xml"', '"cartesian_planar.xml"')
+    p = tmp_path / f"{name}.toml"
+    p.write_text(text)
+    return p
+
+
+def test_run_prints_table_and_writes_summary(tmp_path, capsys):
+    cfg = short_config(tmp_path)
+    out = tmp_path / "runs"
+    assert main(["run", str(cfg), "--out", str(out), "--no-figures", "--no-recording"]) == 0
+    text = capsys.readouterr().out
+    assert "== short ==" in text
+    for col in ("e_max [m]", "e_max meas", "t_complete", "tau sat [s]", "qdot sat [s]", "tau excess",
+                "qdot_d excess", "wall [s]", "RTF"):
+        assert col in text
+    for name in ("no_filter", "filter", "filter_noise", "no_filter_noise"):
+        assert name in text
+    summary = json.loads((out / "short" / "summary.json").read_text())
+    assert summary["experiment"] == "short"
+    assert len(summary["runs"]) == 4
+    for r in summary["runs"]:
+        for key in ("name", "scaler", "noise", "e_max", "e_max_measured", "t_complete",
+                    "torque_saturation_s", "velocity_saturation_s", "wall_s", "realtime_factor"):
+            assert key in r
+        assert r["e_max"] >= 0 and r["wall_s"] > 0 and r["realtime_factor"] > 0
+    noisy = {r["name"]: r for r in summary["runs"]}["filter_noise"]
+    assert noisy["noise"]["q_pp"] == 0.02 and noisy["noise"]["qdot_pp"] == 0.08
+    assert {r["name"]: r for r in summary["runs"]}["filter"]["noise"] is None
+    # r has not reached the end in 0.5 s: no completion time
+    assert all(r["t_complete"] is None for r in summary["runs"])
+
+
+def test_refuses_to_overwrite_unless_forced(tmp_path, capsys):
+    cfg = short_config(tmp_path, duration=0.05)
+    out = tmp_path / "runs"
+    args = ["run", str(cfg), "--out", str(out), "--no-figures", "--no-recording"]
+    assert main(args) == 0
+    summary = out / "short" / "summary.json"
+    before = summary.read_text()
+    summary.write_text(before.replace('"short"', '"short-marked"', 1))
+    marked = summary.read_text()
+    assert main(args) == 1
+    assert "--force" in capsys.readouterr().err
+    assert summary.read_text() == marked  # untouched
+    assert main(args + ["--force"]) == 0
+    assert json.loads(summary.read_text())["experiment"] == "short"
+    assert not [p for p in (out / "short").iterdir() if p.name.endswith(".tmp")]
+
+
+def test_crash_leaves_no_half_written_file(tmp_path, monkeypatch):
+    from atls import outputs
+
+    target = tmp_path / "x.json"
+    outputs.write_json(target, {"a": 1})
+
+    class Boom(Exception):
+        pass
+
+    with pytest.raises(Boom):
+        with outputs.atomic_path(target) as tmp:
+            tmp.write_text('{"half')
+            raise Boom
+    assert json.loads(target.read_text()) == {"a": 1}
+    assert [p.name for p in tmp_path.iterdir()] == ["x.json"]
+
+
+def test_demo_prints_a_step_response(capsys):
+    assert main(["demo"]) == 0
+    out = capsys.readouterr().out
+    assert "reached x = r, xdot = 0 after" in out
+
+
+def test_demo_bad_argument(capsys):
+    assert main(["demo", "--T", "-1"]) == 2
+    assert "T must be" in capsys.readouterr().err

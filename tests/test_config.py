@@ -1,0 +1,103 @@
+"""Config validation: every bad input stops with one message naming the file and the key."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+import tomllib
+
+import pytest
+
+from atls.cli import main
+from atls.config import REPO_ROOT, ConfigError, load_experiment
+
+PAPER = REPO_ROOT / "experiments" / "paper_cartesian.toml"
+TEXT = PAPER.read_text()
+
+
+def write(tmp_path, text: str, name: str = "bad.toml"):
+    p = tmp_path / name
+    p.write_text(text.replace('"../models/cartesian_planar.xml"', '"cartesian_planar.xml"'))
+    return p
+
+
+def test_paper_config_loads():
+    e = load_experiment(PAPER)
+    assert e.name == "paper_cartesian"
+    assert [r.name for r in e.runs] == ["no_filter", "filter", "filter_noise", "no_filter_noise"]
+    assert e.kp == (200.0, 200.0) and e.kv == (60.0, 60.0)
+    assert e.limits["tau_max"] == (15.0, 15.0)
+    assert e.run("filter_noise").noise.q_pp == 0.02
+
+
+CASES = [
+    # (description, transform of the text, key expected in the message)
+    ("unknown key", lambda t: t.replace("duration = 14.0", "duration = 14.0\ndurashun = 3"), "experiment.durashun"),
+    ("unknown section", lambda t: t + "\n[controler]\nkp = [1]\n", "controler"),
+    ("wrong type", lambda t: t.replace("duration = 14.0", 'duration = "long"'), "experiment.duration"),
+    ("missing value", lambda t: t.replace("kv = [60.0, 60.0]", ""), "controller.kv"),
+    ("negative torque bound", lambda t: t.replace("tau_max = [15.0, 15.0]", "tau_max = [15.0, -1.0]"), "robot.tau_max"),
+    ("zero velocity bound", lambda t: t.replace("qdot_max = [0.65, 0.65]", "qdot_max = [0.0, 0.65]"), "robot.qdot_max"),
+    ("wrong length", lambda t: t.replace("kp = [200.0, 200.0]", "kp = [200.0]"), "controller.kv"),
+    ("model missing", lambda t: t.replace('"../models/cartesian_planar.xml"', '"nowhere.xml"'), "robot.model"),
+    ("unknown scaler", lambda t: t.replace('scaler = "atls"', 'scaler = "magic"', 1), "run[1].scaler"),
+    ("unknown scaler option", lambda t: t.replace('scaler = "atls"\n', 'scaler = "atls"\noptions = { speed = 2.0 }\n', 1), "run[1].options.speed"),
+    ("bad noise kind", lambda t: t.replace('kind = "uniform", q_pp', 'kind = "pink", q_pp', 1), "run[2].noise.kind"),
+    ("negative noise", lambda t: t.replace("q_pp = 2e-2", "q_pp = -2e-2", 1), "run[2].noise.q_pp"),
+    ("path end before start", lambda t: t.replace("x_end = 6.283185307179586", "x_end = -1.0"), "path"),
+    ("unknown path kind", lambda t: t.replace('kind = "ellipse"', 'kind = "spiral"'), "path.kind"),
+    ("timelaw not matching path", lambda t: t.replace("scale = 3.141592653589793", "scale = 3.0"), "timelaw"),
+    ("timestep not dividing", lambda t: t.replace("timestep = 1e-4", "timestep = 3e-4"), "plant.timestep"),
+    ("unknown integrator", lambda t: t.replace('integrator = "RK4"', 'integrator = "RK45"'), "plant.integrator"),
+    ("duplicate run", lambda t: t.replace('name = "filter_noise"', 'name = "filter"'), "run[2].name"),
+    ("no runs", lambda t: t.split("[[run]]")[0], "run"),
+    ("not toml", lambda t: t + "\n[[[", ""),
+]
+
+
+@pytest.mark.parametrize("desc,transform,key", CASES, ids=[c[0] for c in CASES])
+def test_invalid_config_names_file_and_key(tmp_path, capsys, desc, transform, key):
+    p = write(tmp_path, transform(TEXT))
+    with pytest.raises(ConfigError) as info:
+        load_experiment(p)
+    assert info.value.file == str(p)
+    assert info.value.key == key, str(info.value)
+    rc = main(["run", str(p), "--out", str(tmp_path / "out")])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert str(p) in err and key in err
+    assert "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()  # nothing ran, nothing written
+
+
+def test_missing_config_file(tmp_path, capsys):
+    rc = main(["run", str(tmp_path / "absent.toml")])
+    assert rc == 2
+    assert "absent.toml" in capsys.readouterr().err
+
+
+def test_cli_exit_status_and_no_traceback_in_a_real_process(tmp_path):
+    p = write(tmp_path, TEXT.replace("duration = 14.0", "duration = -1.0"))
+    proc = subprocess.run([sys.executable, "-m", "atls.cli", "run", str(p)], capture_output=True, text=True,
+                          cwd=tmp_path)
+    assert proc.returncode == 2
+    assert re.search(r"bad\.toml: experiment\.duration: must be > 0", proc.stderr), proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_a_bad_config_among_several_stops_before_any_run(tmp_path, capsys):
+    good = PAPER
+    bad = write(tmp_path, TEXT.replace("kp = [200.0, 200.0]", "kp = [200.0, true]"))
+    rc = main(["run", str(good), str(bad), "--out", str(tmp_path / "out")])
+    assert rc == 2
+    assert not (tmp_path / "out").exists()
+
+
+def test_examples_in_experiments_folder_all_load():
+    for p in sorted((REPO_ROOT / "experiments").glob("*.toml")):
+        if p.name == "expected.toml":
+            tomllib.loads(p.read_text())
+            continue
+        load_experiment(p)
