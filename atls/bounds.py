@@ -9,17 +9,28 @@ for the current state of motion, with the measured joint state entering
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 from atls.filter import Bounds
 from atls.paths import Path
 from atls.robots import InverseDynamics, Limits
-from atls.scalers import CTTerms
 
-__all__ = ["KBE", "acceleration_bounds", "velocity_bound"]
+__all__ = ["CTTerms", "KBE", "acceleration_bounds", "velocity_bound"]
 
 _INF = math.inf
+
+
+class CTTerms(NamedTuple):
+    """Terms of the computed-torque law already evaluated at this sample's ``(x, xdot)``
+    and measured state: ``g = [Gamma, Gamma', Gamma'']``, ``qdot_d = Gamma' xdot``,
+    and ``b1``, ``b2`` of eqs. (10)-(11), so that (8) is ``tau = b1 xddot + b2`` (9)."""
+
+    g: np.ndarray
+    qdot_d: np.ndarray
+    b1: np.ndarray
+    b2: np.ndarray
 
 
 def acceleration_bounds(

@@ -87,7 +87,9 @@ def _json_safe(v):
 
 
 def output_names(experiment: Experiment) -> list[str]:
-    return ["summary.json", f"{experiment.name}.rrd"]
+    from atls.figures import FIGURE_FILES
+
+    return ["summary.json", f"{experiment.name}.rrd", *FIGURE_FILES.values()]
 
 
 def run_experiment(experiment: Experiment, out_root: Path, force: bool, *, figures: bool = True,

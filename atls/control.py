@@ -140,7 +140,7 @@ class ControlCallback:
 
         log = self.log
         b = ps.bounds
-        log.scalars[k] = (t, ps.r, ps.rdot, ps.x, ps.xdot, ps.xddot, b[0], b[1], b[2], b[3])
+        log.scalars[k] = (self.t0 + k * self.T, ps.r, ps.rdot, ps.x, ps.xdot, ps.xddot, b[0], b[1], b[2], b[3])
         v = log.vectors
         v["q"][k] = qpos
         v["qdot"][k] = qvel

@@ -13,6 +13,7 @@ from typing import Any, Callable, NamedTuple, Protocol
 
 import numpy as np
 
+from atls.bounds import CTTerms
 from atls.filter import Bounds
 from atls.paths import Path
 from atls.robots import InverseDynamics, Limits, Robot
@@ -22,17 +23,6 @@ __all__ = ["CTTerms", "PathSample", "Scaler", "ScalerContext", "register", "buil
 
 NO_BOUNDS = Bounds(float("nan"), float("nan"), float("nan"), float("nan"))
 """Logged by scalers that compute no bounds."""
-
-
-class CTTerms(NamedTuple):
-    """Terms of the computed-torque law already evaluated at this sample's ``(x, xdot)``
-    and measured state: ``g = [Gamma, Gamma', Gamma'']``, ``qdot_d = Gamma' xdot``,
-    and ``b1``, ``b2`` of eqs. (10)-(11), so that (8) is ``tau = b1 xddot + b2`` (9)."""
-
-    g: np.ndarray
-    qdot_d: np.ndarray
-    b1: np.ndarray
-    b2: np.ndarray
 
 
 class PathSample(NamedTuple):

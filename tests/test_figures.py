@@ -1,0 +1,86 @@
+"""The paper's Figs. 5-9 as PNG files: written when their runs are there, skipped when not."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+from atls.config import DEFAULT_CONFIG, load_experiment
+from atls.figures import FIGURE_FILES, paper_figures, select_runs
+from atls.run import run, setup
+
+
+@pytest.fixture(scope="module")
+def experiment():
+    e = dataclasses.replace(load_experiment(DEFAULT_CONFIG), duration=1.0)
+    s = setup(e)
+    return e, s, {spec.name: run(e, spec, s) for spec in e.runs}
+
+
+def _check_png(path):
+    assert path.is_file() and path.stat().st_size > 20_000
+    img = imread(path)
+    assert img.ndim == 3 and img.shape[0] > 400 and img.shape[1] > 600
+    assert float(np.std(img[..., :3])) > 0.02  # not a blank page
+
+
+def test_all_figures_with_all_runs(experiment, tmp_path):
+    _, s, runs = experiment
+    written = paper_figures(tmp_path, list(runs.values()), s)
+    assert [p.name for p in written] == list(FIGURE_FILES.values())
+    for p in written:
+        _check_png(p)
+    assert sorted(os.listdir(tmp_path)) == sorted(FIGURE_FILES.values())  # no temporary files left
+
+
+def test_figures_without_noise_runs(experiment, tmp_path):
+    _, s, runs = experiment
+    written = paper_figures(tmp_path, [runs["no_filter"], runs["filter"]], s)
+    assert {p.name for p in written} == {FIGURE_FILES[k] for k in ("fig5", "fig6", "fig7")}
+    assert not (tmp_path / FIGURE_FILES["fig8"]).exists()
+    assert not (tmp_path / FIGURE_FILES["fig9"]).exists()
+
+
+def test_figures_need_their_runs(experiment, tmp_path):
+    _, s, runs = experiment
+    assert paper_figures(tmp_path / "none", [], s) == []
+    only_filter = paper_figures(tmp_path / "f", [runs["filter"]], s)
+    assert {p.name for p in only_filter} == {FIGURE_FILES["fig6"], FIGURE_FILES["fig7"]}
+    # Fig. 8 needs both noisy runs; Fig. 9 the noisy filter run alone
+    one_noisy = paper_figures(tmp_path / "n", [runs["filter_noise"]], s)
+    assert {p.name for p in one_noisy} == {FIGURE_FILES["fig9"]}
+    both = paper_figures(tmp_path / "nn", [runs["no_filter_noise"], runs["filter_noise"]], s)
+    assert {p.name for p in both} == {FIGURE_FILES["fig8"], FIGURE_FILES["fig9"]}
+    _check_png(tmp_path / "nn" / FIGURE_FILES["fig8"])
+
+
+def test_select_runs_by_scaler_and_noise(experiment):
+    _, _, runs = experiment
+    picked = select_runs(list(runs.values())[::-1])
+    assert {k: v.spec.name for k, v in picked.items()} == {
+        "no_filter": "no_filter", "filter": "filter",
+        "no_filter_noise": "no_filter_noise", "filter_noise": "filter_noise",
+    }
+
+
+def test_infinite_bounds_are_drawn(experiment, tmp_path):
+    """U bounds of +-inf (Gamma' = 0) and NaN samples do not break the figure."""
+    _, s, runs = experiment
+    f = runs["filter"]
+    log = f.log
+    saved = log.scalars.copy()
+    try:
+        from atls.log import SCALAR_COLUMNS
+        log.scalars[100:200, SCALAR_COLUMNS.index("u_max")] = np.inf
+        log.scalars[100:200, SCALAR_COLUMNS.index("u_min")] = -np.inf
+        log.scalars[300:310, SCALAR_COLUMNS.index("v_max")] = np.inf
+        written = paper_figures(tmp_path, [f], s)
+    finally:
+        log.scalars[:] = saved
+    assert len(written) == 2
+    for p in written:
+        _check_png(p)
