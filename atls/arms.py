@@ -21,6 +21,7 @@ the hand.
 
 from __future__ import annotations
 
+import functools
 import importlib.metadata
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
@@ -35,6 +36,8 @@ from atls.robots import Robot, load_robot
 
 __all__ = [
     "ARMS",
+    "MODEL_NAMES",
+    "TOOL_SITE",
     "ArmSource",
     "UrdfLimitError",
     "UrdfLimits",
@@ -58,6 +61,7 @@ FIXED_JOINTS_TEXT = "atls_urdf_fixed_joints"
 """MJCF ``<custom><text>``: URDF joints welded in the model (space separated)."""
 
 TOOL_SITE = "tool"
+"""Site at the tool frame of a generated arm (and of ``planar_2r``)."""
 
 _DISTRIBUTION = "example-robot-data"
 _PACKAGE_PREFIX = "package://"
@@ -101,6 +105,7 @@ class UrdfLimitError(ValueError):
 # --------------------------------------------------------------------------- files
 
 
+@functools.lru_cache(maxsize=1)
 def robot_data_share() -> Path:
     """The installed ``share`` folder holding ``example-robot-data/robots``.
 
@@ -137,14 +142,28 @@ def arm_model_path(name_or_path: str | Path) -> Path:
     return Path(name_or_path)
 
 
+def _resolve(urdf: str | Path, fixed_joints: Sequence[str] = ()) -> tuple[Path, tuple[str, ...]]:
+    """A URDF's path and the joints to weld, for an arm name, a path or a share-relative path."""
+    fixed = tuple(fixed_joints)
+    if isinstance(urdf, str) and urdf in ARMS:
+        return urdf_path(urdf), ARMS[urdf].fixed_joints + fixed
+    path = Path(urdf)
+    if not path.is_file() and not path.is_absolute():
+        shared = robot_data_share() / path
+        if shared.is_file():
+            return shared, fixed
+    if not path.is_file():
+        raise FileNotFoundError(f"no URDF {urdf} (nor in {robot_data_share()})")
+    return path, fixed
+
+
 def urdf_xml(urdf: str | Path, fixed_joints: Sequence[str] = ()) -> str:
     """The URDF text with ``fixed_joints`` welded (type ``fixed``, no limit, no mimic).
 
-    ``urdf`` is an arm name (its ``ArmSource.fixed_joints`` are welded too) or a path.
+    ``urdf`` is an arm name (its ``ArmSource.fixed_joints`` are welded too), a
+    path, or a path relative to the installed share folder.
     """
-    if isinstance(urdf, str) and urdf in ARMS:
-        fixed_joints = tuple(ARMS[urdf].fixed_joints) + tuple(fixed_joints)
-        urdf = urdf_path(urdf)
+    urdf, fixed_joints = _resolve(urdf, fixed_joints)
     root = ET.parse(urdf).getroot()
     joints = {j.get("name"): j for j in root.iter("joint") if j.get("type") is not None}
     missing = [n for n in fixed_joints if n not in joints]
@@ -210,8 +229,8 @@ def read_urdf_limits(
     one value per moving joint, or one value for all).  ``fixed_joints`` are
     welded first (an arm name welds its own, e.g. Panda's fingers).
     """
-    text = urdf_xml(urdf, fixed_joints)
-    root = ET.fromstring(text)
+    urdf, fixed = _resolve(urdf, fixed_joints)
+    root = ET.fromstring(urdf_xml(urdf, fixed))
     names, eff, vel, lo, hi = [], [], [], [], []
     for j in root.iter("joint"):
         kind = j.get("type")
@@ -236,14 +255,18 @@ def read_urdf_limits(
         for jname, v in _override(key, given, names).items():
             values[names.index(jname)] = v
     bad = []
-    for key, values in (("effort", eff), ("velocity", vel)):
-        for jname, v in zip(names, values):
-            if not (np.isfinite(v) and v > 0):
-                bad.append(f"{jname}: {key} {'missing' if np.isnan(v) else v}")
+    for i, jname in enumerate(names):
+        wrong = [
+            f"{key} {'missing' if np.isnan(values[i]) else values[i]}"
+            for key, values in (("effort", eff), ("velocity", vel))
+            if not (np.isfinite(values[i]) and values[i] > 0)
+        ]
+        if wrong:
+            bad.append(f"{jname} ({', '.join(wrong)})")
     if bad:
         raise UrdfLimitError(
-            f"{urdf}: joints without a usable limit ({'; '.join(bad)}); "
-            "give the values with effort=/velocity= (joint name -> value)"
+            f"{urdf}: joints without a usable limit: {'; '.join(bad)}. "
+            "Give the values with effort=/velocity= (a mapping joint name -> value)"
         )
     return UrdfLimits(tuple(names), np.array(eff), np.array(vel), np.array(lo), np.array(hi))
 
@@ -317,10 +340,7 @@ def load_arm(
 
 def mesh_spec(urdf: str | Path, fixed_joints: Sequence[str] = ()) -> mujoco.MjSpec:
     """MjSpec of a URDF (arm name or path) with its mesh files in the installed share folder."""
-    fixed = tuple(fixed_joints)
-    if isinstance(urdf, str) and urdf in ARMS:
-        fixed = ARMS[urdf].fixed_joints + fixed
-        urdf = urdf_path(urdf)
+    urdf, fixed = _resolve(urdf, fixed_joints)
     spec = mujoco.MjSpec.from_string(urdf_xml(urdf, fixed))
     share = robot_data_share()
     for mesh in spec.meshes:

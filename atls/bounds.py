@@ -40,6 +40,8 @@ def acceleration_bounds(
 
     ``phi_i``/``psi_i`` are the upper/lower bounds from joint i; a joint with
     ``b1_i = 0`` gives ``+-inf``.  ``U^+ < U^-`` means no feasible acceleration.
+    A joint with ``b1_i = 0`` whose ``b2_i`` is already outside its torque
+    range makes every acceleration infeasible: ``(inf, -inf)``.
     A NaN in ``b1`` or ``b2`` (a NaN measurement) gives ``(nan, nan)``, which
     the filter answers by keeping the previous sample's bounds.
     """
@@ -55,6 +57,8 @@ def acceleration_bounds(
             phi = (lo - b2i) / b1i
             psi = (hi - b2i) / b1i
         else:
+            if b2i < lo or b2i > hi:
+                return _INF, -_INF
             continue
         if phi < u_max:
             u_max = phi

@@ -117,6 +117,7 @@ class ControlCallback:
         k = self.k
         if k >= self.log.n_samples or t < self.t0 + k * self.T - self.tol:
             return  # between sampling instants: hold
+        t = self.t0 + k * self.T  # the sampling instant itself, not MuJoCo's accumulated time
         qpos, qvel = data.qpos, data.qvel
         q, qdot = self.sensor.measure(k, qpos, qvel)
         ps = self.scaler.sample(k, t, q, qdot)
@@ -140,7 +141,7 @@ class ControlCallback:
 
         log = self.log
         b = ps.bounds
-        log.scalars[k] = (self.t0 + k * self.T, ps.r, ps.rdot, ps.x, ps.xdot, ps.xddot, b[0], b[1], b[2], b[3])
+        log.scalars[k] = (t, ps.r, ps.rdot, ps.x, ps.xdot, ps.xddot, b[0], b[1], b[2], b[3])
         v = log.vectors
         v["q"][k] = qpos
         v["qdot"][k] = qvel

@@ -7,12 +7,13 @@ then give ``qdot_d = Gamma' xdot`` and ``qddot_d = Gamma'' xdot^2 + Gamma' xddot
 
 from __future__ import annotations
 
+import bisect
 import math
 from typing import Protocol
 
 import numpy as np
 
-__all__ = ["Path", "Ellipse", "joint_reference"]
+__all__ = ["Path", "Ellipse", "JointSpline", "joint_reference"]
 
 
 class Path(Protocol):
@@ -76,3 +77,53 @@ def joint_reference(
     np.multiply(g[2], xdot * xdot, out=out[2])
     out[2] += g[1] * xddot
     return out
+
+
+class JointSpline:
+    """A smooth joint-space path through waypoints: a cubic spline in x, eq. (1).
+
+    ``waypoints`` is ``(m, n)``; the knots are uniform, ``x_i = x_end i / (m - 1)``.
+    ``bc`` is the spline's end condition: ``"clamped"`` (``Gamma' = 0`` at both
+    ends, so the path starts and ends at rest and ``xdot^+ = inf`` there),
+    ``"natural"`` or ``"not-a-knot"``.  The piecewise cubic's own derivatives
+    are exact; past the ends it continues with its end polynomials.
+    """
+
+    def __init__(self, waypoints, x_end: float = 1.0, bc: str = "clamped", x_start: float = 0.0) -> None:
+        from scipy.interpolate import CubicSpline
+
+        w = np.asarray(waypoints, dtype=float)
+        if w.ndim != 2 or w.shape[0] < 2:
+            raise ValueError("waypoints must be a list of at least two joint vectors")
+        if not x_end > x_start:
+            raise ValueError(f"x_end ({x_end}) must be greater than x_start ({x_start})")
+        if bc not in ("clamped", "natural", "not-a-knot"):
+            raise ValueError(f"bc must be 'clamped', 'natural' or 'not-a-knot', got {bc!r}")
+        if bc == "not-a-knot" and w.shape[0] < 4:
+            bc = "natural"
+        self.n = w.shape[1]
+        self.x_start, self.x_end = float(x_start), float(x_end)
+        self.waypoints = w
+        self.knots = np.linspace(self.x_start, self.x_end, w.shape[0])
+        sp = CubicSpline(self.knots, w, bc_type=bc, axis=0)
+        # sp.c[j, i, :] multiplies (x - knot_i)^(3-j): keep per segment a (4, n) block
+        self._c = np.ascontiguousarray(np.transpose(sp.c, (1, 0, 2)))
+        self._breaks = self.knots.tolist()
+        self._w = np.zeros((3, 4))
+        self._w[0, 3] = 1.0
+        self._w[1, 2] = 1.0
+        self._w[2, 1] = 2.0
+
+    def evaluate(self, x: float, out: np.ndarray) -> np.ndarray:
+        b = self._breaks
+        i = bisect.bisect_right(b, x) - 1
+        i = 0 if i < 0 else (len(b) - 2 if i > len(b) - 2 else i)
+        d = x - b[i]
+        w = self._w
+        w[0, 0] = d * d * d
+        w[0, 1] = d * d
+        w[0, 2] = d
+        w[1, 0] = 3.0 * d * d
+        w[1, 1] = 2.0 * d
+        w[2, 0] = 6.0 * d
+        return np.matmul(w, self._c[i], out=out)

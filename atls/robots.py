@@ -112,25 +112,29 @@ class InverseDynamics:
 
 
 def _joint_limits_from_mujoco(m: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
-    """Per-joint torque bounds from the actuators (ctrl or force range times gear)."""
+    """Per-joint torque bounds: the intersection of what limits the joint's force,
+    ``ctrlrange * gear`` and ``forcerange * gear`` of its motor (gain 1) and the
+    joint's ``actuatorfrcrange``; NaN where nothing limits it."""
     n = m.njnt
-    lo = np.full(n, np.nan)
-    hi = np.full(n, np.nan)
+    lo = np.full(n, -np.inf)
+    hi = np.full(n, np.inf)
     for a in range(m.nu):
         if m.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT:
             continue
         j = m.actuator_trnid[a, 0]
         gear = m.actuator_gear[a, 0]
-        rng = None
+        gain = m.actuator_gainprm[a, 0] if m.actuator_gaintype[a] == mujoco.mjtGain.mjGAIN_FIXED else 1.0
+        if m.actuator_ctrllimited[a]:
+            r = np.sort(m.actuator_ctrlrange[a] * gain * gear)
+            lo[j], hi[j] = max(lo[j], r[0]), min(hi[j], r[1])
         if m.actuator_forcelimited[a]:
-            rng = m.actuator_forcerange[a]
-        elif m.actuator_ctrllimited[a]:
-            rng = m.actuator_ctrlrange[a] * gear
-        if rng is not None:
-            lo[j], hi[j] = min(rng), max(rng)
+            r = np.sort(m.actuator_forcerange[a] * gear)
+            lo[j], hi[j] = max(lo[j], r[0]), min(hi[j], r[1])
     for j in range(n):
-        if np.isnan(lo[j]) and m.jnt_actfrclimited[j]:
-            lo[j], hi[j] = m.jnt_actfrcrange[j]
+        if m.jnt_actfrclimited[j]:
+            lo[j], hi[j] = max(lo[j], m.jnt_actfrcrange[j, 0]), min(hi[j], m.jnt_actfrcrange[j, 1])
+    lo[~np.isfinite(lo)] = np.nan
+    hi[~np.isfinite(hi)] = np.nan
     return lo, hi
 
 

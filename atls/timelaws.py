@@ -115,6 +115,8 @@ class Trapezoidal:
         self.r_end = self.end
 
     def evaluate(self, t: float) -> tuple[float, float, float]:
+        if t >= self.t_end:
+            return self.end, 0.0, 0.0
         tau = t - self.t0
         if tau <= 0.0:
             return self.start, 0.0, 0.0

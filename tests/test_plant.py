@@ -1,0 +1,228 @@
+"""The plant: velocity saturation (7), the integrator step, and no callback left behind."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+import pytest
+
+from atls import scalers
+from atls.config import DEFAULT_CONFIG, RunSpec, load_experiment
+from atls.plant import Plant, actuator_map
+from atls.robots import load_robot
+from atls.run import run
+
+MODEL = DEFAULT_CONFIG.parent.parent / "models" / "cartesian_planar.xml"
+QDOT_MAX = np.array([0.1, 0.2])
+
+
+@pytest.fixture(scope="module")
+def experiment():
+    return load_experiment(DEFAULT_CONFIG)
+
+
+class ConstantTorque:
+    """A control callback that writes a constant torque and records the velocity at each step start."""
+
+    def __init__(self, robot, tau):
+        self.tau = np.asarray(tau, dtype=float)
+        self.clock = robot.clock_adr
+        self.qvel_at_start = []
+        self.calls = 0
+
+    def __call__(self, m, d):
+        self.calls += 1
+        if d.sensordata[self.clock] == d.time:  # the real state, not an RK4 stage
+            self.qvel_at_start.append(d.qvel.copy())
+        d.ctrl[:] = self.tau
+
+
+def _plant(integrator="RK4", saturate=True):
+    robot = load_robot(MODEL, qdot_max=QDOT_MAX.tolist(), integrator=integrator)
+    plant = Plant(robot, saturate_velocity=saturate)
+    plant.reset(np.zeros(2))
+    return robot, plant
+
+
+@pytest.mark.parametrize("integrator", ["RK4", "EULER"])
+def test_velocity_never_exceeds_its_bound(integrator):
+    n_steps = 3000  # 0.3 s: joint 2 saturates after about 0.05 s, joint 1 after about 0.19 s
+    robot, plant = _plant(integrator)
+    cb = ConstantTorque(robot, [-15.0, 15.0])
+    clipped = np.zeros(n_steps, dtype=np.int32)
+    plant.run(cb, n_steps, 1, clipped)  # one step per period: the callback sees every step start
+    assert mujoco.get_mjcb_control() is None
+    v = np.array(cb.qvel_at_start[1:] + [plant.data.qvel.copy()])  # the velocity after each step
+    assert v.shape == (n_steps, 2)
+    assert np.all(v <= QDOT_MAX) and np.all(v >= -QDOT_MAX)
+    # both joints reach their bounds exactly and stay there
+    assert v[-1].tolist() == [-0.1, 0.2]
+    # the unsaturated plant: same trajectory until a velocity first leaves its range
+    robot_u, free = _plant(integrator, saturate=False)
+    cb_u = ConstantTorque(robot_u, [-15.0, 15.0])
+    clipped_u = np.zeros(n_steps, dtype=np.int32)
+    free.run(cb_u, n_steps, 1, clipped_u)
+    vu = np.array(cb_u.qvel_at_start[1:] + [free.data.qvel.copy()])
+    assert not clipped_u.any()
+    assert vu[-1, 1] > 0.5  # without saturation joint 2 keeps accelerating
+    first = int(np.argmax(np.any(np.abs(vu) > QDOT_MAX, axis=1)))
+    np.testing.assert_array_equal(v[:first], vu[:first])
+    # after joint 2 first hits its bound, every step is clipped (the torque keeps pushing)
+    assert not clipped[:first].any()
+    assert np.all(clipped[first:] == 1)
+    # the saturated joint 2 sits at its bound from there on; joint 1 keeps integrating freely
+    assert np.all(v[first:, 1] == 0.2)
+    assert abs(first * plant.h - 3.88 * 0.2 / 15.0) < 1e-3  # t = m2 qdot_max / tau
+
+
+def test_clipped_counts_per_period():
+    robot, plant = _plant()
+    cb = ConstantTorque(robot, [15.0, -15.0])
+    n_samples, substeps = 300, 10
+    clipped = np.zeros(n_samples, dtype=np.int32)
+    plant.run(cb, n_samples, substeps, clipped)
+    assert np.all((clipped >= 0) & (clipped <= substeps))
+    # the same, one step per period
+    robot1, plant1 = _plant()
+    clipped1 = np.zeros(n_samples * substeps, dtype=np.int32)
+    plant1.run(ConstantTorque(robot1, [15.0, -15.0]), n_samples * substeps, 1, clipped1)
+    np.testing.assert_array_equal(clipped, clipped1.reshape(n_samples, substeps).sum(axis=1))
+    assert clipped.sum() > 0 and clipped[-1] == substeps
+    np.testing.assert_array_equal(plant.data.qvel, [0.1, -0.2])
+    np.testing.assert_array_equal(plant.data.qpos, plant1.data.qpos)
+    # the callback ran once per period (4 calls, one RK4 step each)
+    assert cb.calls == 4 * n_samples
+
+
+def test_run_counts_velocity_saturation(experiment):
+    e = dataclasses.replace(experiment, duration=0.3, timelaw={**experiment.timelaw, "time_scale": 0.1})
+    res = run(e, e.run("no_filter"))
+    assert res.log.vel_clipped.sum() > 0
+    assert res.metrics["velocity_saturation_s"] == pytest.approx(res.log.vel_clipped.sum() * 1e-4)
+    assert np.all(np.abs(res.log.qdot) <= 0.65)
+    off = run(dataclasses.replace(e, velocity_saturation=False), e.run("no_filter"))
+    assert off.metrics["velocity_saturation_s"] == 0.0
+    assert np.abs(off.log.qdot).max() > 0.65
+
+
+def test_actuator_map(tmp_path):
+    robot = load_robot(MODEL)
+    joints, gears = actuator_map(robot.mj_model)
+    assert joints.tolist() == [0, 1] and gears.tolist() == [1.0, 1.0]
+    text = MODEL.read_text().replace('<motor name="tau2" joint="q2" ctrlrange="-15 15" forcerange="-15 15"/>', "")
+    p = tmp_path / "one_motor.xml"
+    p.write_text(text)
+    with pytest.raises(ValueError):
+        actuator_map(load_robot(p, tau_max=[15.0, 15.0]).mj_model)
+
+
+def _compare_timesteps(experiment, name, duration=3.0, steps=(1e-4, 5e-5)):
+    out = {}
+    for h in steps:
+        e = dataclasses.replace(experiment, duration=duration, timestep=h)
+        out[h] = run(e, e.run(name))
+    a, b = (out[h] for h in steps)
+    assert a.log.length == b.log.length == round(duration / 1e-3) + 1
+    diff = {
+        "e_max": abs(a.metrics["e_max"] - b.metrics["e_max"]),
+        "q": np.abs(a.log.q - b.log.q).max(),
+        "qdot": np.abs(a.log.qdot - b.log.qdot).max(),
+        "x": np.abs(a.log.x - b.log.x).max(),
+        "tau": np.abs(a.log.tau - b.log.tau).max(),
+    }
+    print(f"\n{name}, {duration} s, h = {steps[0]} vs {steps[1]}: e_max {a.metrics['e_max']:.10e} vs "
+          f"{b.metrics['e_max']:.10e}; largest differences " + ", ".join(f"{k} {v:.2e}" for k, v in diff.items()))
+    return a, b, diff
+
+
+def test_rk4_at_1e4_is_converged_filter_run(experiment):
+    """The paper's 'filter' run over 3 s at h = 1e-4 and 5e-5.
+
+    Observed on this machine: q and x agree to about 1e-12 (m, rad), e_max (about
+    4.2e-5 m) to a few 1e-16 m, tau to about 1e-7 N.  The torque is held constant
+    over each 1 ms period and the plant is linear, so RK4's local error is tiny;
+    the tolerances below (1e-9 m, 1e-6 relative on e_max, 1e-4 N) keep a factor
+    of about 1000 over what was observed, and are still far below any figure the
+    benchmark reports (e_max 1.8e-4 m, its error band).
+    """
+    a, b, diff = _compare_timesteps(experiment, "filter")
+    assert a.metrics["e_max"] == pytest.approx(b.metrics["e_max"], rel=1e-6)
+    assert diff["q"] < 1e-9
+    assert diff["qdot"] < 1e-8
+    assert diff["x"] < 1e-9
+    assert diff["tau"] < 1e-4
+    assert a.metrics["torque_saturation_s"] == b.metrics["torque_saturation_s"]
+    assert a.metrics["velocity_saturation_s"] == b.metrics["velocity_saturation_s"]
+
+
+def test_rk4_at_1e4_is_converged_no_filter_run(experiment):
+    """The same check on the 'no_filter' run, which feeds rddot(t) of (32) to the controller.
+
+    rddot jumps from pi/6 to 0 at t = 2 s.  The sample at t = 2 s must see one side
+    of the jump whatever the physics timestep; today it reads MuJoCo's accumulated
+    data.time (1.9999999999998 with h = 1e-4, 2.000000000002 with h = 5e-5), so the
+    two runs differ by a 5 N torque sample and e_max over 3 s by 50 %.
+    """
+    a, b, diff = _compare_timesteps(experiment, "no_filter")
+    assert a.metrics["e_max"] == pytest.approx(b.metrics["e_max"], rel=1e-6)
+    assert diff["tau"] < 1e-4
+    assert diff["q"] < 1e-9
+
+
+# --- the callback is uninstalled whatever happens ------------------------------
+
+
+class Boom(RuntimeError):
+    pass
+
+
+def _raising_scaler(at_sample):
+    from atls.scalers.none import NoScaler
+
+    def factory(context, options):
+        inner = NoScaler(context, options)
+
+        class Raising:
+            name = "test_raising"
+
+            def reset(self):
+                inner.reset()
+
+            def sample(self, k, t, q, qdot):
+                if k == at_sample:
+                    raise Boom(f"scaler failed at sample {k}")
+                return inner.sample(k, t, q, qdot)
+
+        return Raising()
+
+    return factory
+
+
+@pytest.mark.parametrize("at_sample", [0, 37])
+@pytest.mark.parametrize("integrator", ["RK4", "EULER"])
+def test_callback_uninstalled_when_the_scaler_raises(experiment, monkeypatch, at_sample, integrator):
+    scalers.names()  # load the built-in scalers before patching the registry
+    monkeypatch.setitem(scalers._REGISTRY, "test_raising", _raising_scaler(at_sample))
+    monkeypatch.setitem(scalers._OPTIONS, "test_raising", {})
+    e = dataclasses.replace(experiment, duration=0.1, integrator=integrator)
+    assert mujoco.get_mjcb_control() is None
+    with pytest.raises(Boom, match=f"sample {at_sample}"):
+        run(e, RunSpec("boom", "test_raising"))
+    assert mujoco.get_mjcb_control() is None
+    # and the next run is unaffected
+    res = run(e, e.run("no_filter"))
+    assert res.log.length == 101
+    assert mujoco.get_mjcb_control() is None
+
+
+def test_callback_uninstalled_when_the_callback_raises_in_plant_run():
+    robot, plant = _plant()
+
+    def bad(m, d):
+        raise Boom("inside the callback")
+
+    with pytest.raises(Boom):
+        plant.run(bad, 10, 10, np.zeros(10, dtype=np.int32))
+    assert mujoco.get_mjcb_control() is None
