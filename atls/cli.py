@@ -170,6 +170,34 @@ def _cmd_demo(args) -> int:
             return 1
 
 
+def _lazy_command(module: str):
+    def call(args) -> int:
+        import importlib
+
+        return importlib.import_module(module).command(args)
+
+    return call
+
+
+def _lazy_configure(module: str, parser: argparse.ArgumentParser) -> None:
+    """A subcommand's module adds its own arguments (``configure_parser``), when it exists."""
+    import importlib
+
+    try:
+        mod = importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        if exc.name != module:
+            raise
+        parser.set_defaults(func=lambda args: _missing(module))
+        return
+    mod.configure_parser(parser)
+
+
+def _missing(module: str) -> int:
+    print(f"atls: error: {module} is not available in this installation", file=sys.stderr)
+    return 2
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="atls", description="Online trajectory scaling benchmark (ATLS filter).")
     sub = p.add_subparsers(dest="command", required=True)
@@ -180,6 +208,13 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     r.add_argument("--no-recording", action="store_true", help="skip the Rerun recording")
     r.set_defaults(func=_cmd_run)
+    for name, module, help_text in (
+        ("compare", "atls.compare", "run several scalers on one experiment, side by side"),
+        ("sweep", "atls.sweep", "Monte-Carlo and parameter sweeps of an experiment"),
+    ):
+        c = sub.add_parser(name, help=help_text)
+        c.set_defaults(func=_lazy_command(module), _module=module)
+        _lazy_configure(module, c)
     d = sub.add_parser("demo", help="print a step response of the filter")
     d.add_argument("--r", type=float, default=1.0, help="target position (default 1)")
     d.add_argument("--T", type=float, default=1e-3, help="sampling time (default 1e-3 s)")

@@ -32,7 +32,7 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 MODELS_DIR = REPO_ROOT / "models"
 DEFAULT_CONFIG = REPO_ROOT / "experiments" / "paper_cartesian.toml"
 
-PATH_KINDS: dict[str, Any] = {"ellipse": paths_mod.Ellipse}
+PATH_KINDS: dict[str, Any] = {"ellipse": paths_mod.Ellipse, "joint_spline": paths_mod.JointSpline}
 TIMELAW_KINDS: dict[str, Any] = {
     "piecewise_polynomial": timelaws_mod.PiecewisePolynomial,
     "trapezoidal": timelaws_mod.Trapezoidal,
@@ -50,10 +50,16 @@ class ConfigError(ValueError):
 
 @dataclass(frozen=True)
 class RunSpec:
+    """One run: a scaler with its options, optional noise, and an optional model
+    mismatch (the controller's and KBE's masses and friction scaled by these
+    factors while the plant keeps the true ones)."""
+
     name: str
     scaler: str
     options: dict[str, Any] = field(default_factory=dict)
     noise: NoiseSpec | None = None
+    mass_scale: float = 1.0
+    friction_scale: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -162,8 +168,8 @@ def _kind_params(file: Path, reader: _Reader, kinds: dict[str, Any]) -> dict[str
         if pname in reader.table:
             reader.used.add(pname)
             v = reader.table[pname]
-            if isinstance(v, bool) or not isinstance(v, (int, float, list)):
-                raise reader.error(pname, f"must be a number or a list of numbers, got {v!r}")
+            if isinstance(v, bool) or not isinstance(v, (int, float, list, str)):
+                raise reader.error(pname, f"must be a number, a string or a list, got {v!r}")
             params[pname] = v
         elif p.default is inspect.Parameter.empty:
             raise reader.error(pname, f"missing value (needed by {kind!r})")
@@ -309,8 +315,12 @@ def parse_experiment(file: Path, doc: dict) -> Experiment:
             raise ConfigError(file, f"run[{i}].options.torque_margin", f"must be in [0, 1), got {options['torque_margin']}")
         rr.used.add("noise")
         noise = _noise(file, rt.get("noise"), f"run[{i}].noise")
+        mass_scale = rr.get("mass_scale", "float", 1.0, positive=True)
+        friction_scale = rr.get("friction_scale", "float", 1.0)
+        if friction_scale < 0:
+            raise rr.error("friction_scale", f"must be >= 0, got {friction_scale}")
         rr.done()
-        runs.append(RunSpec(rname, scaler, dict(options), noise))
+        runs.append(RunSpec(rname, scaler, dict(options), noise, mass_scale, friction_scale))
 
     exp = Experiment(
         source=file.resolve(), name=name, description=description, duration=duration,

@@ -84,13 +84,20 @@ class InverseDynamics:
     zero gravity, ``v = 0``), the ``b1`` of eq. (10) when ``a = Gamma'``.
     """
 
-    def __init__(self, robot: Robot) -> None:
+    def __init__(self, robot: Robot, mass_scale: float = 1.0, friction_scale: float = 1.0) -> None:
+        # mass_scale / friction_scale model a controller whose model is off (the plant keeps the truth)
         self.model = robot.pin_model
+        if mass_scale != 1.0:
+            self.model = copy.deepcopy(robot.pin_model)
+            for i in range(1, self.model.njoints):
+                inertia = self.model.inertias[i]
+                self.model.inertias[i] = pin.Inertia(inertia.mass * mass_scale, inertia.lever,
+                                                     inertia.inertia * mass_scale)
         self.data = self.model.createData()
-        self.model_h = copy.deepcopy(robot.pin_model)
+        self.model_h = copy.deepcopy(self.model)
         self.model_h.gravity = pin.Motion.Zero()
         self.data_h = self.model_h.createData()
-        self.friction = robot.friction.copy()
+        self.friction = robot.friction * friction_scale
         self._zero = np.zeros(robot.n)
 
     def tau(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:

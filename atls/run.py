@@ -75,9 +75,9 @@ def run(experiment: Experiment, spec: RunSpec, prepared: Setup | None = None) ->
     s = prepared or setup(experiment)
     e = s.experiment
     robot = s.robot
-    dynamics = InverseDynamics(robot)
+    dynamics = InverseDynamics(robot, spec.mass_scale, spec.friction_scale)
     scaler = scalers.build(spec.scaler, scaler_context(s, dynamics), spec.options)
-    controller = ComputedTorque(InverseDynamics(robot), robot.limits, np.array(e.kp), np.array(e.kv),
+    controller = ComputedTorque(InverseDynamics(robot, spec.mass_scale, spec.friction_scale), robot.limits, np.array(e.kp), np.array(e.kv),
                                 saturate=e.torque_saturation)
     plant = Plant(robot, saturate_velocity=e.velocity_saturation)
     n_samples = s.n_samples

@@ -80,8 +80,13 @@ def register(name: str, options: dict[str, type | tuple[type, ...]] | None = Non
 
 
 def _load_builtin() -> None:
-    # Imported here so that registering is a side effect of asking for the registry.
-    from atls.scalers import atls_filter, none  # noqa: F401
+    # Every module of this package registers its scalers when imported; importing
+    # them on first use keeps `import atls` light and adds new scalers by adding files.
+    import importlib
+    import pkgutil
+
+    for info in pkgutil.iter_modules(__path__):
+        importlib.import_module(f"{__name__}.{info.name}")
 
 
 def names() -> list[str]:
