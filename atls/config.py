@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from atls import paths as paths_mod
+from atls import taskpaths as taskpaths_mod
 from atls import timelaws as timelaws_mod
 from atls.noise import NoiseSpec
 
@@ -32,7 +33,12 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 MODELS_DIR = REPO_ROOT / "models"
 DEFAULT_CONFIG = REPO_ROOT / "experiments" / "paper_cartesian.toml"
 
-PATH_KINDS: dict[str, Any] = {"ellipse": paths_mod.Ellipse, "joint_spline": paths_mod.JointSpline}
+PATH_KINDS: dict[str, Any] = {
+    "ellipse": paths_mod.Ellipse,
+    "joint_spline": paths_mod.JointSpline,
+    "task_ellipse": taskpaths_mod.TaskEllipse,
+    "task_line": taskpaths_mod.TaskLine,
+}
 TIMELAW_KINDS: dict[str, Any] = {
     "piecewise_polynomial": timelaws_mod.PiecewisePolynomial,
     "trapezoidal": timelaws_mod.Trapezoidal,
@@ -156,15 +162,19 @@ def _section(file: Path, doc: dict, name: str, required: bool = True) -> _Reader
     return _Reader(file, doc[name], name)
 
 
-def _kind_params(file: Path, reader: _Reader, kinds: dict[str, Any]) -> dict[str, Any]:
-    """A ``kind`` and the parameters of its constructor, checked by building it once."""
+def _kind_params(file: Path, reader: _Reader, kinds: dict[str, Any], model: Path | None = None) -> dict[str, Any]:
+    """A ``kind`` and the parameters of its constructor, checked by building it once.
+    Kinds that need the robot (task-space paths) get the model file as ``model``."""
     kind = reader.get("kind", "str")
     if kind not in kinds:
         raise reader.error("kind", f"unknown kind {kind!r}; known: {', '.join(sorted(kinds))}")
     cls = kinds[kind]
     sig = inspect.signature(cls.__init__)
     params = {}
+    needs_model = getattr(cls, "needs_model", False)
     for pname, p in list(sig.parameters.items())[1:]:
+        if needs_model and pname == "model":
+            continue
         if pname in reader.table:
             reader.used.add(pname)
             v = reader.table[pname]
@@ -175,7 +185,7 @@ def _kind_params(file: Path, reader: _Reader, kinds: dict[str, Any]) -> dict[str
             raise reader.error(pname, f"missing value (needed by {kind!r})")
     reader.done()
     try:
-        cls(**params)
+        cls(**params, **({"model": str(model)} if needs_model else {}))
     except (ValueError, TypeError) as exc:
         raise ConfigError(file, reader.prefix, f"invalid {kind!r}: {exc}") from None
     return {"kind": kind, **params}
@@ -278,7 +288,7 @@ def parse_experiment(file: Path, doc: dict) -> Experiment:
     if len(kp) != len(kv):
         raise ct.error("kv", f"has {len(kv)} entries, kp has {len(kp)}")
 
-    path = _kind_params(file, _section(file, doc, "path"), PATH_KINDS)
+    path = _kind_params(file, _section(file, doc, "path"), PATH_KINDS, model)
     timelaw = _kind_params(file, _section(file, doc, "timelaw"), TIMELAW_KINDS)
 
     runs_raw = doc.get("run")
@@ -353,9 +363,10 @@ def _check_against_model(file: Path, exp: Experiment) -> None:
         key = "robot.tau_max" if "tau" in problems[0] else "robot.qdot_max"
         raise ConfigError(file, key, "limits cannot hold: " + "; ".join(problems)
                           + " (set them in [robot] when the model has none)")
-    path = build_path(exp.path)
+    path = build_path(exp.path, exp.model)
     if path.n != n:
         raise ConfigError(file, "path", f"is a path in {path.n} joints, the model has {n}")
+    _check_holds_itself(file, robot, path)
     h = float(robot.mj_model.opt.timestep)
     ratio = exp.sample_time / h
     if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
@@ -367,9 +378,37 @@ def _check_against_model(file: Path, exp: Experiment) -> None:
                           f"({path.x_end}); it runs from {r0} to {tl.r_end}")
 
 
-def build_path(spec: dict[str, Any]):
+def _check_holds_itself(file: Path, robot, path, points: int = 201) -> None:
+    """At rest on every point of the path, gravity must be within the torque bounds:
+    otherwise U^+ <= 0 or U^- >= 0 there (the arm cannot hold itself) and no scaler helps."""
+    import numpy as np
+
+    from atls.robots import InverseDynamics
+
+    dyn = InverseDynamics(robot)
+    g = np.zeros((3, path.n))
+    lo, hi = robot.limits.tau_min, robot.limits.tau_max
+    zero = np.zeros(path.n)
+    for x in np.linspace(path.x_start, path.x_end, points):
+        path.evaluate(float(x), g)
+        tau = dyn.tau(g[0], zero, zero)
+        bad = np.nonzero((tau < lo) | (tau > hi))[0]
+        if bad.size:
+            j = int(bad[0])
+            key = "robot.tau_max" if tau[j] > hi[j] else "robot.tau_min"
+            raise ConfigError(
+                file, key,
+                f"the arm cannot hold itself at x = {x:.4g} of the path: joint {robot.joint_names[j]} "
+                f"needs {tau[j]:.4g} N m against gravity, its bounds are [{lo[j]:.4g}, {hi[j]:.4g}]",
+            )
+
+
+def build_path(spec: dict[str, Any], model: Path | None = None):
+    cls = PATH_KINDS[spec["kind"]]
     params = {k: v for k, v in spec.items() if k != "kind"}
-    return PATH_KINDS[spec["kind"]](**params)
+    if getattr(cls, "needs_model", False):
+        params["model"] = str(model)
+    return cls(**params)
 
 
 def build_timelaw(spec: dict[str, Any]):

@@ -23,6 +23,15 @@ def _max_or_zero(a: np.ndarray) -> float:
     return float(max(a.max(), 0.0)) if a.size else 0.0
 
 
+def _longest_run(flags: np.ndarray) -> int:
+    """Length of the longest stretch of consecutive True values."""
+    if not flags.any():
+        return 0
+    padded = np.concatenate(([0], flags.astype(np.int8), [0]))
+    edges = np.flatnonzero(np.diff(padded))
+    return int(np.max(edges[1::2] - edges[0::2]))
+
+
 def compute_metrics(log: Log, limits: Limits, x_end: float, r_t_end: float) -> dict:
     """All figures as plain floats (JSON-ready); ``None`` where a figure does not exist.
 
@@ -35,7 +44,12 @@ def compute_metrics(log: Log, limits: Limits, x_end: float, r_t_end: float) -> d
     * ``velocity_ref_excess``: largest excess of ``qdot_d = Gamma' xdot`` over its bound.
     * ``accel_bound_violation``: largest ``xddot - U^+`` or ``U^- - xddot`` where ``U^- <= U^+``.
     * ``velocity_bound_excess``: largest ``xdot_k - xdot^+(x_k)`` (the bound moves with x).
-    * ``infeasible_s`` and ``first_infeasible_t``: samples with ``U^+ < U^-``.
+    * ``infeasible_s``, ``first_infeasible_t``, ``longest_infeasible_s``: samples with
+      ``U^+ < U^-`` (no feasible acceleration), and ``infeasible_fallback``, the
+      filter's answer there (the midpoint of the two bounds).
+    * ``zero_excluded_s``: samples whose (feasible) range excludes zero acceleration
+      (``U^+ <= 0`` or ``U^- >= 0``: gravity or friction the arm must be accelerated against).
+    * ``velocity_bound_inf_s``: samples with ``xdot^+ = inf`` (every ``Gamma'_i = 0``).
     """
     T = log.T
     t = log.t
@@ -56,6 +70,9 @@ def compute_metrics(log: Log, limits: Limits, x_end: float, r_t_end: float) -> d
         rel_excess = np.where(v_max > 0, vel_excess / v_max, np.nan)
     infeasible = log.infeasible
     first_inf = float(t[np.argmax(infeasible)]) if infeasible.any() else None
+    with np.errstate(invalid="ignore"):
+        zero_excluded = feasible & ((u_max <= 0) | (u_min >= 0))
+    longest = _longest_run(infeasible)
     return {
         "e_max": float(e.max()),
         "e_max_measured": float(e_meas.max()),
@@ -70,6 +87,10 @@ def compute_metrics(log: Log, limits: Limits, x_end: float, r_t_end: float) -> d
         "velocity_bound_excess_rel": _max_or_zero(rel_excess),
         "infeasible_s": float(np.count_nonzero(infeasible) * T),
         "first_infeasible_t": first_inf,
+        "longest_infeasible_s": float(longest * T),
+        "infeasible_fallback": "midpoint" if infeasible.any() else None,
+        "zero_excluded_s": float(np.count_nonzero(zero_excluded) * T),
+        "velocity_bound_inf_s": float(np.count_nonzero(np.isposinf(v_max)) * T),
         "applied_torque_excess": _max_or_zero(
             np.maximum(log.tau - limits.tau_max, limits.tau_min - log.tau)
         ),

@@ -60,7 +60,7 @@ def setup(experiment: Experiment) -> Setup:
         timestep=experiment.timestep,
         integrator=experiment.integrator,
     )
-    return Setup(experiment, robot, build_path(experiment.path), build_timelaw(experiment.timelaw))
+    return Setup(experiment, robot, build_path(experiment.path, experiment.model), build_timelaw(experiment.timelaw))
 
 
 def scaler_context(s: Setup, dynamics: InverseDynamics) -> scalers.ScalerContext:

@@ -84,8 +84,10 @@ def test_known_figures():
     assert m["infeasible_s"] == pytest.approx(T)
     assert m["first_infeasible_t"] == 2e-3
     assert m["finite"] is True
+    assert m["infeasible_fallback"] == "midpoint"
+    assert m["longest_infeasible_s"] == pytest.approx(T)
     for k, v in m.items():
-        assert v is None or isinstance(v, (bool, int, float)), k
+        assert v is None or isinstance(v, (bool, int, float, str)), k
 
 
 def test_not_completed():
