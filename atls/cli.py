@@ -38,7 +38,7 @@ def _fmt(v, spec: str) -> str:
 
 def format_table(experiment: str, rows: list[dict]) -> str:
     """The per-experiment table that ``atls run`` prints."""
-    head = ("run", "scaler", "e_max [m]", "e_max meas", "t_complete", "tau sat [s]", "qdot sat [s]",
+    head = ("run", "scaler", "e_max", "e_max meas", "t_complete", "tau sat [s]", "qdot sat [s]",
             "tau excess", "qdot_d excess", "wall [s]", "RTF")
     lines = []
     for r in rows:

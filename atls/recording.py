@@ -366,8 +366,8 @@ def _record_run(rec: rr.RecordingStream, result, setup, plane: PlaneProjection |
         notes.append(f"path in the plane: {plane.labels[0]} to the right, {plane.labels[1]} downwards "
                      "(Rerun's 2D views point y down)")
 
-    # The robot in 3D.
-    m = setup.robot.mj_model
+    # The robot in 3D: the visual model (meshes where the model names its URDF).
+    m = visual_model(setup)
     bodies = _body_entities(m)
     root = f"{base}/robot"
     _log_robot_geometry(rec, root, m, bodies)
@@ -380,8 +380,55 @@ def _record_run(rec: rr.RecordingStream, result, setup, plane: PlaneProjection |
         rec.send_columns(f"{root}/{bodies[b]}", indexes=times_dec,
                          columns=rr.Transform3D.columns(translation=pos[:, b], quaternion=quat[:, b]))
 
+    # The end effector's reference path (Gamma(x) through the forward kinematics) and its actual path.
+    site = _tool_site(m)
+    if site is not None:
+        xs = np.linspace(setup.path.x_start, setup.path.x_end, PATH_POINTS)
+        gamma = np.empty((xs.size, n))
+        g = np.zeros((3, n))
+        for i, xv in enumerate(xs):
+            setup.path.evaluate(float(xv), g)
+            gamma[i] = g[0]
+        ref3 = _site_positions(m, site, gamma)
+        act3 = _site_positions(m, site, np.asarray(log.q)[idx])
+        rec.log(f"{root}/ee_reference", rr.LineStrips3D([ref3], colors=[_RED], radii=[0.003]), static=True)
+        rec.log(f"{root}/ee_actual", rr.LineStrips3D([act3], colors=[_BLUE], radii=[0.003]), static=True)
+        notes.append("3D view: the tool's reference path (red) and actual path (blue)")
+
     rec.log(f"{base}/metrics", rr.TextDocument(_metrics_markdown(result, notes), media_type="text/markdown"),
             static=True)
+
+
+def _tool_site(m: mujoco.MjModel) -> int | None:
+    sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tool")
+    return None if sid < 0 else sid
+
+
+def _site_positions(m: mujoco.MjModel, site: int, q: np.ndarray) -> np.ndarray:
+    d = mujoco.MjData(m)
+    out = np.empty((q.shape[0], 3))
+    for k in range(q.shape[0]):
+        d.qpos[: q.shape[1]] = q[k]
+        mujoco.mj_kinematics(m, d)
+        out[k] = d.site_xpos[site]
+    return out
+
+
+def visual_model(setup) -> mujoco.MjModel:
+    """The model drawn in 3D: the plant's, plus the URDF's meshes for a model generated
+    from example-robot-data (they are looked up in the installed package now)."""
+    from atls.arms import URDF_TEXT, add_visual_meshes
+
+    m = setup.robot.mj_model
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_TEXT, i) for i in range(m.ntext)]
+    if URDF_TEXT not in names:
+        return m
+    spec = mujoco.MjSpec.from_file(str(setup.robot.model_path))
+    try:
+        add_visual_meshes(spec)
+    except (OSError, ValueError):
+        return m  # the package's meshes are not to be found: primitives only
+    return spec.compile()
 
 
 # --- blueprint --------------------------------------------------------------------------

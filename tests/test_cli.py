@@ -27,7 +27,7 @@ def test_run_prints_table_and_writes_summary(tmp_path, capsys):
     assert main(["run", str(cfg), "--out", str(out), "--no-figures", "--no-recording"]) == 0
     text = capsys.readouterr().out
     assert "== short ==" in text
-    for col in ("e_max [m]", "e_max meas", "t_complete", "tau sat [s]", "qdot sat [s]", "tau excess",
+    for col in ("e_max", "e_max meas", "t_complete", "tau sat [s]", "qdot sat [s]", "tau excess",
                 "qdot_d excess", "wall [s]", "RTF"):
         assert col in text
     for name in ("no_filter", "filter", "filter_noise", "no_filter_noise"):
