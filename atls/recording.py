@@ -92,14 +92,14 @@ class PlaneProjection:
 
 
 def joint_plane(setup) -> PlaneProjection | None:
-    """The first two joints as the plane; ``None`` for a robot with fewer than two joints.
-
-    For the paper's Cartesian robot the joints *are* the Cartesian coordinates of
-    the tool, so this is the robot's path.  For n > 2 it is only the projection on
-    the first two joints.
+    """The first two joints as the plane, for a robot whose joints are Cartesian
+    coordinates (two slide joints, like the paper's robot): there the joint plane
+    *is* the tool's plane.  ``None`` for any other robot, whose tool paths the 3D
+    view draws instead.
     """
+    m = setup.robot.mj_model
     names = tuple(setup.robot.joint_names)
-    if len(names) < 2:
+    if len(names) != 2 or any(int(t) != mujoco.mjtJoint.mjJNT_SLIDE for t in m.jnt_type):
         return None
     return PlaneProjection(lambda q: np.asarray(q, dtype=float)[:, :2], (names[0], names[1]))
 

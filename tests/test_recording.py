@@ -275,8 +275,11 @@ def test_display_clip():
     assert none is None and np.array_equal(same, [1.0, -2.0])
 
 
-def test_joint_plane_needs_two_joints(experiment):
+def test_joint_plane_only_for_cartesian_robots(experiment):
     _, s, _ = experiment
     assert joint_plane(s).labels == ("q1", "q2")
-    one = SimpleNamespace(robot=SimpleNamespace(joint_names=("q1",)))
-    assert joint_plane(one) is None
+    from atls.robots import load_robot
+    from atls.config import REPO_ROOT
+
+    arm = load_robot(REPO_ROOT / "models" / "planar_2r.xml")  # two hinges: joints are angles
+    assert joint_plane(SimpleNamespace(robot=arm)) is None
