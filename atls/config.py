@@ -372,10 +372,36 @@ def _check_against_model(file: Path, exp: Experiment) -> None:
     if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
         raise ConfigError(file, "plant.timestep", f"{h} must divide experiment.sample_time ({exp.sample_time})")
     tl = build_timelaw(exp.timelaw)
+    _check_scalers(file, exp, robot, path, tl)
     r0, _, _ = tl.evaluate(0.0)
     if abs(r0 - path.x_start) > 1e-9 or abs(tl.r_end - path.x_end) > 1e-6 * max(1.0, abs(path.x_end)):
         raise ConfigError(file, "timelaw", f"must run from path.x_start ({path.x_start}) to path.x_end "
                           f"({path.x_end}); it runs from {r0} to {tl.r_end}")
+
+
+def _check_scalers(file: Path, exp: Experiment, robot, path, timelaw) -> None:
+    """Build each run's scaler once, so that an option out of range (or a path it cannot
+    handle) is a config error naming the run, not a failure in the middle of a run."""
+    import numpy as np
+
+    from atls import scalers
+    from atls.robots import InverseDynamics
+
+    dyn = InverseDynamics(robot)
+    ctx = scalers.ScalerContext(robot=robot, dynamics=dyn, path=path, timelaw=timelaw, limits=robot.limits,
+                                kp=np.array(exp.kp), kv=np.array(exp.kv), T=exp.sample_time,
+                                duration=exp.duration)
+    built: dict[tuple, None] = {}
+    for i, spec in enumerate(exp.runs):
+        key = (spec.scaler, tuple(sorted(spec.options.items())))
+        if key in built:
+            continue
+        try:
+            scalers.build(spec.scaler, ctx, spec.options)
+        except (ValueError, TypeError) as exc:
+            raise ConfigError(file, f"run[{i}].options" if spec.options else f"run[{i}].scaler",
+                              f"scaler {spec.scaler!r} cannot run this experiment: {exc}") from None
+        built[key] = None
 
 
 def _check_holds_itself(file: Path, robot, path, points: int = 201) -> None:

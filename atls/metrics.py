@@ -63,7 +63,7 @@ def compute_metrics(log: Log, limits: Limits, x_end: float, r_t_end: float) -> d
     beyond = over > TORQUE_TOL * np.maximum(limits.tau_max, -limits.tau_min)
     v_over = np.maximum(qdot_d - limits.qdot_max, limits.qdot_min - qdot_d)
     u_min, u_max, v_max = log.u_min, log.u_max, log.v_max
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore"):
         feasible = u_min <= u_max
         acc_viol = np.where(feasible, np.maximum(log.xddot - u_max, u_min - log.xddot), np.nan)
         vel_excess = log.xdot - v_max

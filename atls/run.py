@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -71,12 +72,17 @@ def scaler_context(s: Setup, dynamics: InverseDynamics) -> scalers.ScalerContext
     )
 
 
-def run(experiment: Experiment, spec: RunSpec, prepared: Setup | None = None) -> RunResult:
+def run(experiment: Experiment, spec: RunSpec, prepared: Setup | None = None, *,
+        wrap: Callable[[scalers.Scaler], scalers.Scaler] | None = None) -> RunResult:
+    """Simulate one run.  ``wrap``, when given, wraps the scaler before the run
+    (``atls compare`` times each ``sample`` call this way)."""
     s = prepared or setup(experiment)
     e = s.experiment
     robot = s.robot
     dynamics = InverseDynamics(robot, spec.mass_scale, spec.friction_scale)
     scaler = scalers.build(spec.scaler, scaler_context(s, dynamics), spec.options)
+    if wrap is not None:
+        scaler = wrap(scaler)
     controller = ComputedTorque(InverseDynamics(robot, spec.mass_scale, spec.friction_scale), robot.limits, np.array(e.kp), np.array(e.kv),
                                 saturate=e.torque_saturation)
     plant = Plant(robot, saturate_velocity=e.velocity_saturation)

@@ -1,0 +1,167 @@
+"""Path-velocity scaling in the manner of Dahl & Nielsen (IEEE TRA 6(5), 1990; the paper's ref. [13]).
+
+The time-law is used as a velocity profile over the path: at path position x
+the planned velocity and acceleration are those of the nominal time-law at
+the time it passes x,
+
+    tau(x) = r^{-1}(x) = sup{tau in [0, t_end] : r(tau) <= x},
+    v_p(x) = rdot(tau(x)),   a_p(x) = rddot(tau(x)),
+
+and the path acceleration that keeps the motion on that profile,
+``u = a_p(x_k) + (v_p(x_k) - xdot_k) / T`` (dead-beat on the velocity error, with
+the profile's own acceleration as feedforward, so that a profile starting from
+rest is left at once), is clipped online to the KBE's bounds (13), (15):
+``xddot in [U^-, U^+]`` and ``xdot_{k+1} = xdot_k + T u in [0, xdot^+]``.  The state
+is then advanced by the double integrator (17), like the ATLS filter's.
+
+Where the torque bounds leave no room for the velocity bound (braking harder
+than ``U^-`` would be needed), the torque bound wins and the velocity bound is
+left; where ``U^+ < 0`` would reverse the path, the path stops instead
+(``xdot_{k+1} = 0``).  An empty range ``U^+ < U^-`` gets the ATLS filter's midpoint.
+
+Nothing here knows the clock: after a saturation the motion returns to the
+velocity planned *for the current position*, so time lost is never made up
+(the argument of the paper's Sec. I).  ``t - tau(x)`` is the accumulated delay,
+readable as ``lag`` after each sample.  A flat stretch of r (an idle start)
+is skipped, since ``tau`` is the end of the stretch.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from atls.bounds import KBE
+from atls.scalers import PathSample, ScalerContext, register
+from atls.scalers.symmetric import HeldBounds, infeasible_input
+from atls.timelaws import TimeLaw
+
+__all__ = ["DahlNielsenScaler", "TimeLawInverse"]
+
+
+class TimeLawInverse:
+    """``tau(x) = sup{tau in [0, t_end] : r(tau) <= x}`` for a nondecreasing time-law,
+    with ``(rdot, rddot)`` there: the velocity profile over the path.
+
+    Calls are expected with nondecreasing x (the path never runs back), so the
+    search starts from the last answer: a bracket grown by doubling, then
+    Newton steps kept inside it (bisection where Newton would leave it or
+    ``rdot = 0``).  Typically two or three evaluations of r per call.
+    """
+
+    def __init__(self, timelaw: TimeLaw, T: float) -> None:
+        self.timelaw = timelaw
+        self.t_end = float(timelaw.t_end)
+        self.r_end = float(timelaw.r_end)
+        self.step0 = float(T)
+        self.tol = 1e-12 * max(1.0, self.t_end)
+        self.reset()
+
+    def reset(self) -> None:
+        self.tau = 0.0
+
+    def __call__(self, x: float) -> tuple[float, float, float]:
+        """``(tau, v_p, a_p)`` at path position x."""
+        ev = self.timelaw.evaluate
+        t_end = self.t_end
+        if x >= self.r_end:
+            self.tau = t_end
+            return t_end, 0.0, 0.0
+        lo = self.tau
+        r_lo, rd_lo, rdd_lo = ev(lo)
+        if r_lo > x:  # x went back (not expected): restart from the beginning
+            lo = 0.0
+            r_lo, rd_lo, rdd_lo = ev(lo)
+            if r_lo > x:
+                self.tau = 0.0
+                return 0.0, rd_lo, rdd_lo
+        # bracket [lo, hi] with r(lo) <= x < r(hi)
+        step = self.step0
+        if rd_lo > 0.0:
+            step = max(step, 2.0 * (x - r_lo) / rd_lo)
+        hi = min(lo + step, t_end)
+        r_hi, rd_hi, rdd_hi = ev(hi)
+        while r_hi <= x and hi < t_end:
+            lo, r_lo, rd_lo, rdd_lo = hi, r_hi, rd_hi, rdd_hi
+            step *= 2.0
+            hi = min(lo + step, t_end)
+            r_hi, rd_hi, rdd_hi = ev(hi)
+        if r_hi <= x:  # r reaches x only at its end
+            self.tau = t_end
+            return t_end, 0.0, 0.0
+        # Newton inside the bracket from the side with the larger slope
+        tau, r_c, rd_c, rdd_c = (lo, r_lo, rd_lo, rdd_lo) if rd_lo >= rd_hi else (hi, r_hi, rd_hi, rdd_hi)
+        for _ in range(100):
+            nxt = tau + (x - r_c) / rd_c if rd_c > 0.0 else math.nan
+            if not lo < nxt < hi:
+                nxt = 0.5 * (lo + hi)
+            tau = nxt
+            r_c, rd_c, rdd_c = ev(tau)
+            if r_c <= x:
+                lo, r_lo, rd_lo, rdd_lo = tau, r_c, rd_c, rdd_c
+            else:
+                hi, r_hi, rd_hi, rdd_hi = tau, r_c, rd_c, rdd_c
+            if abs(r_c - x) <= 1e-14 * max(1.0, abs(x)) and rd_c > 0.0:
+                break  # a simple crossing, found to rounding
+            if hi - lo <= self.tol:
+                # converged by bracketing (a plateau or a kink): take the right-hand
+                # values, which are the ones the motion continues with
+                tau, r_c, rd_c, rdd_c = hi, r_hi, rd_hi, rdd_hi
+                break
+        self.tau = lo
+        return tau, rd_c, rdd_c
+
+
+@register("dahl_nielsen", options={"torque_margin": float})
+class DahlNielsenScaler:
+    """The velocity planned for the current path position, with the path acceleration clipped to the KBE's bounds.
+
+    ``torque_margin`` as for ``atls``.
+    """
+
+    name = "dahl_nielsen"
+
+    def __init__(self, context: ScalerContext, options: dict[str, Any]) -> None:
+        self.timelaw = context.timelaw
+        self.T = float(context.T)
+        self.kbe = KBE(context.dynamics, context.path, context.limits, context.kp, context.kv,
+                       torque_margin=float(options.get("torque_margin", 0.0)))
+        self.profile = TimeLawInverse(context.timelaw, self.T)
+        self.held = HeldBounds()
+        self.x0 = context.path.x_start
+        self.reset()
+
+    def reset(self) -> None:
+        self.x, self.xdot = float(self.x0), 0.0
+        self.lag = 0.0
+        self.profile.reset()
+        self.held.reset()
+
+    def sample(self, k: int, t: float, q: np.ndarray, qdot: np.ndarray) -> PathSample:
+        T, x, xdot = self.T, self.x, self.xdot
+        bounds = self.kbe.evaluate(x, xdot, q, qdot)
+        u_min, u_max, v_min, v_max = self.held(bounds)
+        tau, v_p, a_p = self.profile(x)
+        self.lag = t - tau
+        u = a_p + (v_p - xdot) / T
+        infeasible = False
+        if u_min <= u_max:
+            lo_v = (v_min - xdot) / T
+            hi_v = (v_max - xdot) / T
+            lo = u_min if u_min > lo_v else lo_v
+            hi = u_max if u_max < hi_v else hi_v
+            if lo <= hi:
+                u = lo if u < lo else (hi if u > hi else u)
+            elif hi_v < u_min:
+                u = u_min  # the velocity bound would need more braking than the torques allow
+            else:
+                u = lo_v  # U^+ < -xdot / T: stop rather than run the path backwards
+        else:
+            infeasible = True
+            u = infeasible_input(u_min, u_max, xdot, v_min, v_max, T)
+        self.x = x + T * xdot + 0.5 * T * T * u  # (17)
+        self.xdot = xdot + T * u
+        r, rdot, _ = self.timelaw.evaluate(t)
+        return PathSample(x, xdot, u, r, rdot, bounds, infeasible, self.kbe.terms())
