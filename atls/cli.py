@@ -20,20 +20,13 @@ from typing import Sequence
 
 from atls.config import DEFAULT_CONFIG, ConfigError, Experiment, load_experiment
 from atls.outputs import OutputExists, prepare_dir, write_json
+from atls.tables import fmt, render
 
 __all__ = ["main"]
 
 SUMMARY_FIELDS = (
     "e_max", "e_max_measured", "t_complete", "torque_saturation_s", "velocity_saturation_s",
 )
-
-
-def _fmt(v, spec: str) -> str:
-    if v is None:
-        return "-"
-    if isinstance(v, float) and not math.isfinite(v):
-        return str(v)
-    return format(v, spec)
 
 
 def format_table(experiment: str, rows: list[dict]) -> str:
@@ -43,17 +36,13 @@ def format_table(experiment: str, rows: list[dict]) -> str:
     lines = []
     for r in rows:
         lines.append((
-            r["name"], r["scaler"], _fmt(r["e_max"], ".4g"), _fmt(r["e_max_measured"], ".4g"),
-            _fmt(r["t_complete"], ".3f"), _fmt(r["torque_saturation_s"], ".3f"),
-            _fmt(r["velocity_saturation_s"], ".3f"), _fmt(r["torque_excess"], ".3g"),
-            _fmt(r["velocity_ref_excess"], ".3g"), _fmt(r["wall_s"], ".2f"),
-            _fmt(r["realtime_factor"], ".1f"),
+            r["name"], r["scaler"], fmt(r["e_max"], ".4g"), fmt(r["e_max_measured"], ".4g"),
+            fmt(r["t_complete"], ".3f"), fmt(r["torque_saturation_s"], ".3f"),
+            fmt(r["velocity_saturation_s"], ".3f"), fmt(r["torque_excess"], ".3g"),
+            fmt(r["velocity_ref_excess"], ".3g"), fmt(r["wall_s"], ".2f"),
+            fmt(r["realtime_factor"], ".1f"),
         ))
-    widths = [max(len(h), *(len(line[i]) for line in lines)) for i, h in enumerate(head)]
-    fmt_line = lambda cells: "  ".join(c.rjust(w) if i > 1 else c.ljust(w) for i, (c, w) in enumerate(zip(cells, widths)))  # noqa: E731
-    out = [f"== {experiment} ==", fmt_line(head), fmt_line(["-" * w for w in widths])]
-    out += [fmt_line(line) for line in lines]
-    return "\n".join(out)
+    return render(experiment, head, lines, left=2)
 
 
 def summary_row(result) -> dict:

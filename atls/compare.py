@@ -32,8 +32,6 @@ exits 2 (:class:`atls.config.ConfigError`), existing outputs without ``--force``
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import math
 import sys
 import time
 import traceback
@@ -43,6 +41,7 @@ from typing import Sequence
 import numpy as np
 
 from atls import scalers
+from atls.tables import fmt, render
 from atls.config import DEFAULT_CONFIG, ConfigError, Experiment, RunSpec, load_experiment
 from atls.outputs import atomic_path, prepare_dir, write_json
 
@@ -306,14 +305,6 @@ def compare_experiment(experiment: Experiment, names: Sequence[str], out_root: P
 # --- the table ---------------------------------------------------------------------------
 
 
-def _fmt(v, spec: str) -> str:
-    if v is None:
-        return "-"
-    if isinstance(v, float) and not math.isfinite(v):
-        return str(v)
-    return format(v, spec)
-
-
 def format_compare_table(experiment: str, rows: list[dict]) -> str:
     """The table ``atls compare`` prints: one line per scaler."""
     head = ("scaler", "e_max", "t_complete", "delay", "t/t_toppra", "tau sat [s]", "qdot sat [s]",
@@ -324,19 +315,13 @@ def format_compare_table(experiment: str, rows: list[dict]) -> str:
             lines.append((r["name"], "failed: " + r["error"][:60], *[""] * (len(head) - 2)))
             continue
         lines.append((
-            r["name"], _fmt(r["e_max"], ".4g"), _fmt(r["t_complete"], ".3f"), _fmt(r.get("delay"), ".3f"),
-            _fmt(r.get("t_complete_over_toppra"), ".3f"), _fmt(r["torque_saturation_s"], ".3f"),
-            _fmt(r["velocity_saturation_s"], ".3f"), _fmt(r.get("torque_excess"), ".3g"),
-            _fmt(r.get("velocity_ref_excess"), ".3g"), _fmt(r.get("velocity_bound_left_worst_rel"), ".3g"),
-            _fmt(r.get("compute_us_median"), ".1f"),
+            r["name"], fmt(r["e_max"], ".4g"), fmt(r["t_complete"], ".3f"), fmt(r.get("delay"), ".3f"),
+            fmt(r.get("t_complete_over_toppra"), ".3f"), fmt(r["torque_saturation_s"], ".3f"),
+            fmt(r["velocity_saturation_s"], ".3f"), fmt(r.get("torque_excess"), ".3g"),
+            fmt(r.get("velocity_ref_excess"), ".3g"), fmt(r.get("velocity_bound_left_worst_rel"), ".3g"),
+            fmt(r.get("compute_us_median"), ".1f"),
         ))
-    widths = [max(len(h), *(len(line[i]) for line in lines)) if lines else len(h) for i, h in enumerate(head)]
-
-    def fmt_line(cells):
-        return "  ".join(c.rjust(w) if i > 0 else c.ljust(w) for i, (c, w) in enumerate(zip(cells, widths)))
-
-    out = [f"== {experiment}: compare ==", fmt_line(head), fmt_line(["-" * w for w in widths])]
-    out += [fmt_line(line) for line in lines]
+    out = [render(f"{experiment}: compare", head, lines, left=1)]
     notes = [f"{r['name']}: precomputed in {r['precompute_s']:.3f} s" for r in rows
              if r.get("precompute_s") is not None]
     if notes:

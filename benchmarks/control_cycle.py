@@ -18,7 +18,6 @@ import gc
 import statistics
 import time
 
-import mujoco
 import numpy as np
 
 from atls import scalers

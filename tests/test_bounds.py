@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from atls.bounds import KBE, acceleration_bounds, velocity_bound
 from atls.paths import Ellipse
-from atls.robots import InverseDynamics, Limits, load_robot
+from atls.robots import InverseDynamics, load_robot
 
 REPO = Path(__file__).resolve().parents[1]
 MODEL = REPO / "models" / "cartesian_planar.xml"

@@ -46,11 +46,10 @@ from __future__ import annotations
 import math
 from typing import Any, NamedTuple
 
-import numpy as np
 
-from atls.bounds import KBE
 from atls.filter import ACCEL_CAP, ZERO_MARGIN, Bounds
-from atls.scalers import PathSample, ScalerContext, register
+from atls.scalers.atls_filter import ATLSScaler
+from atls.scalers import ScalerContext, register
 
 __all__ = ["SymmetricScaler", "SymmetricFilter", "symmetric_law", "HeldBounds", "infeasible_input", "Step"]
 
@@ -176,27 +175,15 @@ class SymmetricFilter:
 
 
 @register("symmetric", options={"torque_margin": float})
-class SymmetricScaler:
-    """Each sample: KBE bounds at the filter's state, then one step of the symmetric filter toward r(t).
-
-    ``torque_margin`` as for ``atls``.
-    """
+class SymmetricScaler(ATLSScaler):
+    """The ``atls`` scaler with the symmetric filter in place of the asymmetric one:
+    KBE bounds at the filter's state, then one step toward r(t) (``torque_margin`` as for ``atls``)."""
 
     name = "symmetric"
 
     def __init__(self, context: ScalerContext, options: dict[str, Any]) -> None:
-        self.timelaw = context.timelaw
-        self.kbe = KBE(context.dynamics, context.path, context.limits, context.kp, context.kv,
-                       torque_margin=float(options.get("torque_margin", 0.0)))
-        self.x0 = context.path.x_start
+        super().__init__(context, options)
         self.filter = SymmetricFilter(context.T, self.x0)
 
     def reset(self) -> None:
         self.filter.reset(self.x0)
-
-    def sample(self, k: int, t: float, q: np.ndarray, qdot: np.ndarray) -> PathSample:
-        f = self.filter
-        bounds = self.kbe.evaluate(f.x, f.xdot, q, qdot)
-        r, rdot, _ = self.timelaw.evaluate(t)
-        s = f.step(r, rdot, bounds)
-        return PathSample(s.x, s.xdot, s.xddot, r, rdot, bounds, s.infeasible, self.kbe.terms())
