@@ -121,6 +121,8 @@ class KBE:
         self.b1 = np.zeros(path.n)
         self.b2 = np.zeros(path.n)
         self.qdot_d = np.zeros(path.n)
+        self._a = np.zeros(path.n)
+        self._e = np.zeros(path.n)
 
     def terms(self) -> CTTerms:
         """The computed-torque terms of the last ``evaluate`` (for the controller to reuse)."""
@@ -129,12 +131,18 @@ class KBE:
     def evaluate(self, x: float, xdot: float, q: np.ndarray, qdot: np.ndarray) -> Bounds:
         g = self.path.evaluate(x, self.g)
         g0, g1, g2 = g[0], g[1], g[2]
+        v, a, e = self.qdot_d, self._a, self._e
         b1 = self.dynamics.inertia_times(g0, g1)  # eq. (10)
-        v = g1 * xdot
-        b2 = self.dynamics.tau(g0, v, g2 * (xdot * xdot))  # eq. (11), model terms
-        b2 += self.kp * (g0 - q)
-        b2 += self.kv * (v - qdot)
-        self.b1, self.b2, self.qdot_d = b1, b2, v
+        np.multiply(g1, xdot, out=v)
+        np.multiply(g2, xdot * xdot, out=a)
+        b2 = self.dynamics.tau(g0, v, a)  # eq. (11), the model terms
+        np.subtract(g0, q, out=e)
+        e *= self.kp
+        b2 += e  # + Kp e
+        np.subtract(v, qdot, out=e)
+        e *= self.kv
+        b2 += e  # + Kv edot
+        self.b1, self.b2 = b1, b2
         u_min, u_max = acceleration_bounds(b1.tolist(), b2.tolist(), self.tau_min, self.tau_max)
         v_max = velocity_bound(g1.tolist(), self.qdot_min, self.qdot_max)
         return Bounds(u_min, u_max, 0.0, v_max)

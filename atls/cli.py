@@ -20,13 +20,11 @@ from typing import Sequence
 
 from atls.config import DEFAULT_CONFIG, ConfigError, Experiment, load_experiment
 from atls.outputs import OutputExists, prepare_dir, write_json
+from atls.summary import json_safe, summary_row
 from atls.tables import fmt, render
 
 __all__ = ["main"]
 
-SUMMARY_FIELDS = (
-    "e_max", "e_max_measured", "t_complete", "torque_saturation_s", "velocity_saturation_s",
-)
 
 
 def format_table(experiment: str, rows: list[dict]) -> str:
@@ -45,36 +43,6 @@ def format_table(experiment: str, rows: list[dict]) -> str:
     return render(experiment, head, lines, left=2)
 
 
-def summary_row(result) -> dict:
-    """One run of summary.json: the documented fields first, then every other metric."""
-    spec, m = result.spec, result.metrics
-    row = {
-        "name": spec.name,
-        "scaler": spec.scaler,
-        "options": spec.options,
-        "noise": None if spec.noise is None else {"q_pp": spec.noise.q_pp, "qdot_pp": spec.noise.qdot_pp,
-                                                  "kind": spec.noise.kind, "seed": spec.noise.seed,
-                                                  "nan_rate": spec.noise.nan_rate},
-    }
-    for k in SUMMARY_FIELDS:
-        row[k] = m[k]
-    row["wall_s"] = result.wall_s
-    row["realtime_factor"] = result.realtime_factor
-    for k, v in m.items():
-        row.setdefault(k, v)
-    return row
-
-
-def _json_safe(v):
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if isinstance(v, dict):
-        return {k: _json_safe(x) for k, x in v.items()}
-    if isinstance(v, list):
-        return [_json_safe(x) for x in v]
-    return v
-
-
 def output_names(experiment: Experiment) -> list[str]:
     from atls.figures import FIGURE_FILES
 
@@ -88,7 +56,7 @@ def run_experiment(experiment: Experiment, out_root: Path, force: bool, *, figur
 
     stream = stream or sys.stdout
     out_dir = out_root / experiment.name
-    prepare_dir(out_dir, output_names(experiment), force)
+    prepare_dir(out_dir, output_names(experiment), force)  # again: another process may have written
     prepared = setup(experiment)
     results = []
     for spec in experiment.runs:
@@ -105,8 +73,7 @@ def run_experiment(experiment: Experiment, out_root: Path, force: bool, *, figur
         "sample_time": experiment.sample_time,
         "runs": rows,
     }
-    write_json(out_dir / "summary.json", _json_safe(summary))
-    written = [out_dir / "summary.json"]
+    written = []
     if recording:
         from atls.recording import record_experiment
 
@@ -117,7 +84,13 @@ def run_experiment(experiment: Experiment, out_root: Path, force: bool, *, figur
         from atls.figures import paper_figures
 
         written += paper_figures(out_dir, results, prepared)
+    # the summary last: when it is there, the recording and figures beside it are this run's
+    write_json(out_dir / "summary.json", json_safe(summary))
+    written.insert(0, out_dir / "summary.json")
     print("  wrote " + ", ".join(str(p) for p in written), file=stream)
+    bad = [r["name"] for r in rows if not r.get("finite", True)]
+    if bad:
+        print(f"atls: error: {experiment.name}: runs {', '.join(bad)} produced non-finite values", file=sys.stderr)
     return summary
 
 
@@ -129,15 +102,29 @@ def _cmd_run(args) -> int:
     if dup:
         raise ConfigError(configs[names.index(sorted(dup)[0])], "experiment.name",
                           f"{sorted(dup)[0]!r} is used by more than one config given")
+    out = Path(args.out)
+    for e in experiments:  # refuse before any run, not after the first experiment's outputs
+        prepare_dir(out / e.name, output_names(e), args.force, create=False)
+    failed = False
     for e in experiments:
-        run_experiment(e, Path(args.out), args.force, figures=not args.no_figures,
-                       recording=not args.no_recording)
-    return 0
+        summary = run_experiment(e, out, args.force, figures=not args.no_figures,
+                                 recording=not args.no_recording)
+        failed |= any(not r.get("finite", True) for r in summary["runs"])
+    return 1 if failed else 0
 
 
 def _cmd_demo(args) -> int:
     from atls.filter import ATLSFilter, Bounds
 
+    checks = [("--r", math.isfinite(args.r), "must be finite"),
+              ("--u-min", math.isfinite(args.u_min) and args.u_min < 0, "must be finite and < 0"),
+              ("--u-max", math.isfinite(args.u_max) and args.u_max > 0, "must be finite and > 0"),
+              ("--v-min", args.v_min <= 0 and not math.isnan(args.v_min), "must be <= 0"),
+              ("--v-max", args.v_max > 0 and not math.isnan(args.v_max), "must be > 0"),
+              ("--every", math.isfinite(args.every) and args.every > 0, "must be finite and > 0")]
+    for name, ok, what in checks:
+        if not ok:
+            raise ValueError(f"{name} {what}")
     f = ATLSFilter(args.T)
     b = Bounds(args.u_min, args.u_max, args.v_min, args.v_max)
     print(f"ATLS filter step response: r = {args.r} from rest, T = {args.T} s, "
@@ -226,6 +213,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OutputExists as exc:
         print(f"atls: error: {exc}", file=sys.stderr)
         return 1
+    except OSError as exc:  # --out not a folder, not writable, disk full...
+        print(f"atls: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     except ValueError as exc:
         if args.command == "demo":
             print(f"atls: error: {exc}", file=sys.stderr)

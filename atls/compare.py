@@ -41,6 +41,7 @@ from typing import Sequence
 import numpy as np
 
 from atls import scalers
+from atls.summary import json_safe, summary_row
 from atls.tables import fmt, render
 from atls.config import DEFAULT_CONFIG, ConfigError, Experiment, RunSpec, load_experiment
 from atls.outputs import atomic_path, prepare_dir, write_json
@@ -56,7 +57,7 @@ VELOCITY_LEAVE_TOL = 0.01
 
 Below that, the excess is the bound's own motion between samples (about
 ``T xdot |d xdot^+ / dx|``, 1.7e-3 relative on the paper's experiment; see
-experiments/expected.toml)."""
+tests/expected.toml)."""
 
 
 # --- timing each sample call --------------------------------------------------------------
@@ -225,7 +226,7 @@ def _extra_metrics(result, timed: TimedScaler | None, prepared) -> dict:
 
 
 def _error_row(spec: RunSpec, message: str) -> dict:
-    from atls.cli import SUMMARY_FIELDS
+    from atls.summary import SUMMARY_FIELDS
 
     row = {"name": spec.name, "scaler": spec.scaler, "options": spec.options, "noise": None}
     for k in SUMMARY_FIELDS:
@@ -237,7 +238,6 @@ def _error_row(spec: RunSpec, message: str) -> dict:
 def compare_experiment(experiment: Experiment, names: Sequence[str], out_root: Path, force: bool, *,
                        figures: bool = True, recording: bool = True, stream=None) -> dict:
     """Run ``names`` on ``experiment``, print the table, write the outputs; return the summary."""
-    from atls.cli import _json_safe, summary_row
     from atls.run import run, setup
 
     stream = stream or sys.stdout
@@ -288,7 +288,7 @@ def compare_experiment(experiment: Experiment, names: Sequence[str], out_root: P
         "velocity_leave_tol": VELOCITY_LEAVE_TOL,
         "runs": rows,
     }
-    write_json(out_dir / "summary.json", _json_safe(summary))
+    write_json(out_dir / "summary.json", json_safe(summary))
     written = [out_dir / "summary.json"]
     if recording and results:
         from atls.recording import record_experiment

@@ -44,6 +44,8 @@ TIMELAW_KINDS: dict[str, Any] = {
     "trapezoidal": timelaws_mod.Trapezoidal,
 }
 INTEGRATORS = ("RK4", "EULER", "IMPLICIT", "IMPLICITFAST")
+MAX_SAMPLES = 10_000_000
+"""Most control samples of one run (a run keeps its log in memory)."""
 
 
 class ConfigError(ValueError):
@@ -178,17 +180,41 @@ def _kind_params(file: Path, reader: _Reader, kinds: dict[str, Any], model: Path
         if pname in reader.table:
             reader.used.add(pname)
             v = reader.table[pname]
-            if isinstance(v, bool) or not isinstance(v, (int, float, list, str)):
-                raise reader.error(pname, f"must be a number, a string or a list, got {v!r}")
+            problem = _param_problem(v, p.default)
+            if problem:
+                raise reader.error(pname, problem)
             params[pname] = v
         elif p.default is inspect.Parameter.empty:
             raise reader.error(pname, f"missing value (needed by {kind!r})")
     reader.done()
     try:
         cls(**params, **({"model": str(model)} if needs_model else {}))
-    except (ValueError, TypeError) as exc:
-        raise ConfigError(file, reader.prefix, f"invalid {kind!r}: {exc}") from None
+    except (ValueError, TypeError, ArithmeticError) as exc:
+        raise ConfigError(file, reader.prefix, f"invalid {kind!r}: {_last_line(exc)}") from None
     return {"kind": kind, **params}
+
+
+def _param_problem(v: Any, default: Any) -> str | None:
+    """Why ``v`` cannot be a path or time-law parameter whose default is ``default``
+    (numbers finite, lists of finite numbers or of such lists, a string where the
+    default is one, an integer where the default is one); ``None`` when it can."""
+
+    def finite_numbers(x) -> bool:
+        if isinstance(x, list):
+            return bool(x) and all(finite_numbers(e) for e in x)
+        return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+    if isinstance(default, str):
+        return None if isinstance(v, str) else f"must be a string, got {v!r}"
+    if isinstance(default, int) and not isinstance(default, bool):
+        return None if isinstance(v, int) and not isinstance(v, bool) else f"must be an integer, got {v!r}"
+    if isinstance(default, float):
+        return None if finite_numbers(v) and not isinstance(v, list) else f"must be a finite number, got {v!r}"
+    if isinstance(v, str):
+        return None
+    if not finite_numbers(v):
+        return f"must be a finite number or a list of finite numbers, got {v!r}"
+    return None
 
 
 def _noise(file: Path, v: Any, key: str) -> NoiseSpec | None:
@@ -227,6 +253,8 @@ def resolve_model(file: Path, model: str) -> Path | None:
 def load_experiment(file: str | Path) -> Experiment:
     """Read and validate one experiment config."""
     file = Path(file)
+    if file.is_dir():
+        raise ConfigError(file, "", "is a folder, not a config file")
     if not file.is_file():
         raise ConfigError(file, "", "no such config file")
     try:
@@ -254,6 +282,9 @@ def parse_experiment(file: Path, doc: dict) -> Experiment:
     duration = ex.get("duration", "float", positive=True)
     sample_time = ex.get("sample_time", "float", 1e-3, positive=True)
     ex.done()
+    if duration / sample_time > MAX_SAMPLES:
+        raise ex.error("duration", f"{duration} s at {sample_time} s per sample is more than {MAX_SAMPLES:.0e} "
+                       "samples (the log is kept in memory)")
 
     rb = _section(file, doc, "robot")
     model_name = rb.get("model", "str")
@@ -286,7 +317,8 @@ def parse_experiment(file: Path, doc: dict) -> Experiment:
     torque_saturation = ct.get("torque_saturation", "bool", True)
     ct.done()
     if len(kp) != len(kv):
-        raise ct.error("kv", f"has {len(kv)} entries, kp has {len(kp)}")
+        short = "kp" if len(kp) < len(kv) else "kv"
+        raise ct.error(short, f"kp has {len(kp)} entries, kv has {len(kv)}: they need one per joint")
 
     path = _kind_params(file, _section(file, doc, "path"), PATH_KINDS, model)
     timelaw = _kind_params(file, _section(file, doc, "timelaw"), TIMELAW_KINDS)
@@ -344,13 +376,15 @@ def parse_experiment(file: Path, doc: dict) -> Experiment:
 
 def _check_against_model(file: Path, exp: Experiment) -> None:
     """What needs the model: joint count, limits that can hold, timestep dividing the sample time."""
+    import numpy as np
+
     from atls.robots import load_robot
 
     try:
         robot = load_robot(exp.model, **{k: list(v) for k, v in exp.limits.items()},
                            timestep=exp.timestep, integrator=exp.integrator)
     except (ValueError, OSError) as exc:
-        raise ConfigError(file, "robot.model", f"cannot load {exp.model}: {exc}") from None
+        raise ConfigError(file, "robot.model", f"cannot load {exp.model}: {_last_line(exc)}") from None
     n = robot.n
     for k, v in exp.limits.items():
         if len(v) != n:
@@ -374,9 +408,21 @@ def _check_against_model(file: Path, exp: Experiment) -> None:
     tl = build_timelaw(exp.timelaw)
     _check_scalers(file, exp, robot, path, tl)
     r0, _, _ = tl.evaluate(0.0)
+    ts = np.linspace(0.0, tl.t_end, 4001)
+    rs = np.array([tl.evaluate(float(t))[0] for t in ts])
+    if np.any(np.diff(rs) < -1e-9 * max(1.0, abs(path.x_end))):
+        k = int(np.argmax(np.diff(rs) < -1e-9 * max(1.0, abs(path.x_end))))
+        raise ConfigError(file, "timelaw", f"must not decrease (the path is followed forwards): "
+                          f"r goes back at t = {ts[k]:.4g} s")
     if abs(r0 - path.x_start) > 1e-9 or abs(tl.r_end - path.x_end) > 1e-6 * max(1.0, abs(path.x_end)):
         raise ConfigError(file, "timelaw", f"must run from path.x_start ({path.x_start}) to path.x_end "
                           f"({path.x_end}); it runs from {r0} to {tl.r_end}")
+
+
+def _last_line(exc: BaseException) -> str:
+    """The last non-empty line of an exception's text (library errors can span several)."""
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    return lines[-1] if lines else type(exc).__name__
 
 
 def _check_scalers(file: Path, exp: Experiment, robot, path, timelaw) -> None:
@@ -400,7 +446,7 @@ def _check_scalers(file: Path, exp: Experiment, robot, path, timelaw) -> None:
             scalers.build(spec.scaler, ctx, spec.options)
         except (ValueError, TypeError) as exc:
             raise ConfigError(file, f"run[{i}].options" if spec.options else f"run[{i}].scaler",
-                              f"scaler {spec.scaler!r} cannot run this experiment: {exc}") from None
+                              f"scaler {spec.scaler!r} cannot run this experiment: {_last_line(exc)}") from None
         built[key] = None
 
 

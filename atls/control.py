@@ -13,6 +13,8 @@ counter against ``data.time`` with a tolerance of a quarter physics step.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from atls.log import Log
@@ -38,6 +40,7 @@ class ComputedTorque:
         self.tau_max = limits.tau_max.copy()
         self.saturate = saturate
         self.tau = np.zeros(len(self.kp))
+        self.held = 0
 
     def command(self, ref: np.ndarray, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
         """The unsaturated torque (8) as a new array; ``ref = [q_d, qdot_d, qddot_d]``."""
@@ -53,8 +56,13 @@ class ComputedTorque:
         return b1 * xddot + b2
 
     def saturated(self, tau_cmd: np.ndarray) -> np.ndarray:
-        """Eq. (6), into the reused buffer ``self.tau``."""
+        """Eq. (6), into the reused buffer ``self.tau``.  A non-finite command (which no
+        finite measurement should give) holds the previous sample's torque instead, so
+        that NaN never reaches the plant; ``held`` counts such samples."""
         out = self.tau
+        if not math.isfinite(tau_cmd.dot(tau_cmd)):
+            self.held += 1
+            return out
         if self.saturate:
             np.minimum(tau_cmd, self.tau_max, out=out)
             np.maximum(out, self.tau_min, out=out)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 import numpy as np
 
 from atls.log import Log
@@ -49,6 +48,9 @@ def compute_metrics(log: Log, limits: Limits, x_end: float, r_t_end: float) -> d
     * ``zero_excluded_s``: samples whose (feasible) range excludes zero acceleration
       (``U^+ <= 0`` or ``U^- >= 0``: gravity or friction the arm must be accelerated against).
     * ``velocity_bound_inf_s``: samples with ``xdot^+ = inf`` (every ``Gamma'_i = 0``).
+    * ``x_overshoot``: how far x went past ``x_end``; ``xdot_min`` and ``reverse_s``: the
+      lowest path velocity and the time with the path run backwards (``xdot < 0``: where
+      an acceleration range excluding zero forces it, the acceleration bound wins).
     """
     T = log.T
     t = log.t
@@ -90,6 +92,9 @@ def compute_metrics(log: Log, limits: Limits, x_end: float, r_t_end: float) -> d
         "infeasible_fallback": "midpoint" if infeasible.any() else None,
         "zero_excluded_s": float(np.count_nonzero(zero_excluded) * T),
         "velocity_bound_inf_s": float(np.count_nonzero(np.isposinf(v_max)) * T),
+        "x_overshoot": float(max(np.max(log.x) - x_end, 0.0)) if log.length else 0.0,
+        "xdot_min": float(np.min(log.xdot)) if log.length else 0.0,
+        "reverse_s": float(np.count_nonzero(log.xdot < -COMPLETION_TOL) * T),
         "applied_torque_excess": _max_or_zero(
             np.maximum(log.tau - limits.tau_max, limits.tau_min - log.tau)
         ),

@@ -6,8 +6,8 @@ from ``numpy.random.default_rng(seed)``; its amplitude is given peak to peak:
 ``pp/6`` (99.7 % of the draws within the peak-to-peak band).
 
 A measurement that is NaN or inf (a sensor dropout, emulated by ``nan_rate``)
-is replaced by the last finite measurement (sample and hold; zero state before
-any), and counted in ``dropouts``.
+is replaced by the last finite measurement (sample and hold; the initial state
+given to ``start`` before any), and counted in ``dropouts``.
 """
 
 from __future__ import annotations
@@ -63,6 +63,11 @@ class Sensor:
         self._nq = _draw(rng, noise.kind, noise.q_pp, shape)
         self._nqd = _draw(rng, noise.kind, noise.qdot_pp, shape)
         self._nan = rng.random(n_samples) < noise.nan_rate if noise.nan_rate > 0 else None
+
+    def start(self, q0: np.ndarray, qdot0: np.ndarray) -> None:
+        """The fallback for a dropout on the very first sample: the plant's initial state."""
+        np.copyto(self._last_q, q0)
+        np.copyto(self._last_qdot, qdot0)
 
     def measure(self, k: int, qpos: np.ndarray, qvel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         q, qdot = self.q, self.qdot

@@ -47,8 +47,9 @@ def write_json(final: Path, data: Any) -> None:
         tmp.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n", encoding="utf-8")
 
 
-def prepare_dir(folder: Path, names: list[str], force: bool) -> None:
-    """Refuse when any of ``names`` already exists in ``folder`` (unless ``force``)."""
+def prepare_dir(folder: Path, names: list[str], force: bool, create: bool = True) -> None:
+    """Refuse when any of ``names`` already exists in ``folder`` (unless ``force``);
+    then make the folder (unless ``create`` is False: a check only)."""
     folder = Path(folder)
     existing = [n for n in names if (folder / n).exists()]
     if existing and not force:
@@ -56,4 +57,7 @@ def prepare_dir(folder: Path, names: list[str], force: bool) -> None:
             f"{folder} already holds {', '.join(existing)} from an earlier run; "
             "pass --force to overwrite, or --out to write elsewhere"
         )
-    folder.mkdir(parents=True, exist_ok=True)
+    if folder.exists() and not folder.is_dir():
+        raise NotADirectoryError(20, "not a folder", str(folder))
+    if create:
+        folder.mkdir(parents=True, exist_ok=True)

@@ -15,7 +15,10 @@ import numpy as np
 
 from atls.robots import Robot
 
-__all__ = ["Plant", "actuator_map"]
+__all__ = ["Plant", "actuator_map", "CLIP_TOL"]
+
+CLIP_TOL = 1e-9
+"""A clip counts as velocity saturation when it exceeds this fraction of the bound."""
 
 
 def actuator_map(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
@@ -43,6 +46,7 @@ class Plant:
         self.saturate_velocity = saturate_velocity
         self.h = float(self.model.opt.timestep)
         self.actuator_joint, self.actuator_gear = actuator_map(self.model)
+        self.clip_max = 0.0
 
     def reset(self, q0: np.ndarray, qdot0: np.ndarray | None = None) -> None:
         mujoco.mj_resetData(self.model, self.data)
@@ -54,7 +58,9 @@ class Plant:
         """``n_samples`` control periods of ``substeps`` physics steps each.
 
         ``clipped[k]`` receives the number of steps of period k after which a
-        joint velocity was saturated.
+        joint velocity was saturated by more than ``CLIP_TOL`` (relative to its
+        bound: a velocity riding its bound to rounding is clipped but not
+        counted); ``clip_max`` the largest amount clipped.
         """
         m, d = self.model, self.data
         qvel = d.qvel
@@ -63,6 +69,8 @@ class Plant:
         step = mujoco.mj_step
         install = mujoco.set_mjcb_control
         saturate = self.saturate_velocity
+        tol = [CLIP_TOL * max(h, -lo_j) for h, lo_j in zip(hi, lo)]
+        worst = 0.0
         try:
             for k in range(n_samples):
                 install(callback)
@@ -77,12 +85,19 @@ class Plant:
                             v = qvel[j]
                             if v > hi[j]:
                                 qvel[j] = hi[j]
-                                hit = True
+                                over = v - hi[j]
                             elif v < lo[j]:
                                 qvel[j] = lo[j]
+                                over = lo[j] - v
+                            else:
+                                continue
+                            if over > worst:
+                                worst = over
+                            if over > tol[j]:
                                 hit = True
                         if hit:
                             count += 1
                 clipped[k] = count
         finally:
             install(None)
+            self.clip_max = worst

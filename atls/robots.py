@@ -99,11 +99,13 @@ class InverseDynamics:
         self.data_h = self.model_h.createData()
         self.friction = robot.friction * friction_scale
         self._zero = np.zeros(robot.n)
+        self._fv = np.zeros(robot.n)
 
     def tau(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
-        """``H(q) a + c(q, v) + F v + g(q)`` as a new array."""
+        """``H(q) a + c(q, v) + F v + g(q)`` as a new array (the one RNEA returns)."""
         out = pin.rnea(self.model, self.data, q, v, a)
-        out += self.friction * v
+        np.multiply(self.friction, v, out=self._fv)
+        out += self._fv
         return out
 
     def inertia_times(self, q: np.ndarray, a: np.ndarray) -> np.ndarray:

@@ -79,11 +79,12 @@ def run(experiment: Experiment, spec: RunSpec, prepared: Setup | None = None, *,
     s = prepared or setup(experiment)
     e = s.experiment
     robot = s.robot
+    # one model of the robot for the KBE and the controller (off by the mismatch factors; the plant keeps the truth)
     dynamics = InverseDynamics(robot, spec.mass_scale, spec.friction_scale)
     scaler = scalers.build(spec.scaler, scaler_context(s, dynamics), spec.options)
     if wrap is not None:
         scaler = wrap(scaler)
-    controller = ComputedTorque(InverseDynamics(robot, spec.mass_scale, spec.friction_scale), robot.limits, np.array(e.kp), np.array(e.kv),
+    controller = ComputedTorque(dynamics, robot.limits, np.array(e.kp), np.array(e.kv),
                                 saturate=e.torque_saturation)
     plant = Plant(robot, saturate_velocity=e.velocity_saturation)
     n_samples = s.n_samples
@@ -96,11 +97,14 @@ def run(experiment: Experiment, spec: RunSpec, prepared: Setup | None = None, *,
     g = np.zeros((3, robot.n))
     s.path.evaluate(s.path.x_start, g)
     plant.reset(g[0])
+    sensor.start(plant.data.qpos, plant.data.qvel)
     callback.reset()
     t0 = time.perf_counter()
     plant.run(callback, n_samples, s.substeps, log._vel_clipped)
     wall = time.perf_counter() - t0
     metrics = compute_metrics(log, robot.limits, s.path.x_end, s.timelaw.t_end)
     metrics["dropouts"] = sensor.dropouts
+    metrics["torque_held_samples"] = controller.held
+    metrics["velocity_clip_max"] = plant.clip_max
     sim_time = n_samples * e.sample_time
     return RunResult(spec, log, metrics, wall, sim_time / wall if wall > 0 else math.inf, sensor.dropouts)

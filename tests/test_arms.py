@@ -1,5 +1,5 @@
 """Serial arms (planar 2R with gravity, UR5, Panda): `atls run` on each arm experiment,
-checked against experiments/expected.toml; what real arms bring (infinite velocity
+checked against tests/expected.toml; what real arms bring (infinite velocity
 bound, infeasible acceleration range, an arm that cannot hold itself)."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from atls.cli import main
 from atls.config import REPO_ROOT, ConfigError, load_experiment
 from rerun.chunk import RrdReader
 
-EXPECTED = tomllib.loads((REPO_ROOT / "experiments" / "expected.toml").read_text())
+EXPECTED = tomllib.loads((REPO_ROOT / "tests" / "expected.toml").read_text())
 TOL = EXPECTED["tolerances"]
 ARMS = ["planar_2r_spline", "ur5_ellipse", "panda_spline"]
 

@@ -90,3 +90,30 @@ def test_demo_prints_a_step_response(capsys):
 def test_demo_bad_argument(capsys):
     assert main(["demo", "--T", "-1"]) == 2
     assert "T must be" in capsys.readouterr().err
+
+
+def test_out_that_is_a_file_is_a_clear_error(tmp_path, capsys):
+    cfg = short_config(tmp_path, duration=0.05)
+    blocker = tmp_path / "afile"
+    blocker.write_text("x")
+    rc = main(["run", str(cfg), "--out", str(blocker), "--no-figures", "--no-recording"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "afile" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_existing_outputs_of_a_later_config_stop_everything_before_any_run(tmp_path, capsys):
+    a = short_config(tmp_path, duration=0.05, name="first")
+    b = short_config(tmp_path, duration=0.05, name="second")
+    out = tmp_path / "runs"
+    assert main(["run", str(b), "--out", str(out), "--no-figures", "--no-recording"]) == 0
+    assert main(["run", str(a), str(b), "--out", str(out), "--no-figures", "--no-recording"]) == 1
+    assert not (out / "first").exists()  # nothing of the first config ran or was written
+
+
+@pytest.mark.parametrize("args", [["--r", "nan"], ["--u-min", "1"], ["--u-max", "-1"], ["--v-max", "0"],
+                                  ["--every", "nan"], ["--r", "inf"]])
+def test_demo_rejects_bad_options(capsys, args):
+    assert main(["demo", *args]) == 2
+    err = capsys.readouterr().err
+    assert args[0] in err and len(err.strip().splitlines()) == 1

@@ -39,7 +39,13 @@ CASES = [
     ("missing value", lambda t: t.replace("kv = [60.0, 60.0]", ""), "controller.kv"),
     ("negative torque bound", lambda t: t.replace("tau_max = [15.0, 15.0]", "tau_max = [15.0, -1.0]"), "robot.tau_max"),
     ("zero velocity bound", lambda t: t.replace("qdot_max = [0.65, 0.65]", "qdot_max = [0.0, 0.65]"), "robot.qdot_max"),
-    ("wrong length", lambda t: t.replace("kp = [200.0, 200.0]", "kp = [200.0]"), "controller.kv"),
+    ("wrong length", lambda t: t.replace("kp = [200.0, 200.0]", "kp = [200.0]"), "controller.kp"),
+    ("nan in path", lambda t: t.replace("cos = [-0.4, 0.0]", "cos = [nan, 0.0]"), "path.cos"),
+    ("inf path end", lambda t: t.replace("x_end = 6.283185307179586", "x_end = inf"), "path.x_end"),
+    ("nan time scale", lambda t: t.replace("scale = 3.141592653589793", "scale = nan"), "timelaw.scale"),
+    ("string for a number", lambda t: t.replace("x_start = 0.0", 'x_start = "zero"'), "path.x_start"),
+    ("time-law going back", lambda t: t.replace("[0.3333333333333333, 0.3333333333333333]", "[0.3333333333333333, -0.3333333333333333]"), "timelaw"),
+    ("far too long", lambda t: t.replace("duration = 14.0", "duration = 1e12"), "experiment.duration"),
     ("model missing", lambda t: t.replace('"../models/cartesian_planar.xml"', '"nowhere.xml"'), "robot.model"),
     ("unknown scaler", lambda t: t.replace('scaler = "atls"', 'scaler = "magic"', 1), "run[1].scaler"),
     ("unknown scaler option", lambda t: t.replace('scaler = "atls"\n', 'scaler = "atls"\noptions = { speed = 2.0 }\n', 1), "run[1].options.speed"),
@@ -72,6 +78,16 @@ def test_invalid_config_names_file_and_key(tmp_path, capsys, desc, transform, ke
     assert not (tmp_path / "out").exists()  # nothing ran, nothing written
 
 
+def test_folder_or_empty_file_as_config(tmp_path, capsys):
+    assert main(["run", str(tmp_path)]) == 2
+    assert "is a folder" in capsys.readouterr().err
+    empty = tmp_path / "empty.toml"
+    empty.write_text("")
+    assert main(["run", str(empty)]) == 2
+    err = capsys.readouterr().err
+    assert "empty.toml: experiment: missing section" in err and len(err.strip().splitlines()) == 1
+
+
 def test_missing_config_file(tmp_path, capsys):
     rc = main(["run", str(tmp_path / "absent.toml")])
     assert rc == 2
@@ -96,8 +112,8 @@ def test_a_bad_config_among_several_stops_before_any_run(tmp_path, capsys):
 
 
 def test_examples_in_experiments_folder_all_load():
-    for p in sorted((REPO_ROOT / "experiments").glob("*.toml")):
-        if p.name == "expected.toml":
-            tomllib.loads(p.read_text())
-            continue
+    found = sorted((REPO_ROOT / "experiments").glob("*.toml"))
+    assert len(found) >= 6
+    for p in found:  # `atls run experiments/*.toml` works
         load_experiment(p)
+    tomllib.loads((REPO_ROOT / "tests" / "expected.toml").read_text())

@@ -1,5 +1,5 @@
 """CI regression on the paper's Sec. IV figures: runs `atls run` on the paper's
-experiment and checks summary.json against experiments/expected.toml."""
+experiment and checks summary.json against tests/expected.toml."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 from atls.cli import main
 from atls.config import REPO_ROOT
 
-EXPECTED = tomllib.loads((REPO_ROOT / "experiments" / "expected.toml").read_text())["paper_cartesian"]
+EXPECTED = tomllib.loads((REPO_ROOT / "tests" / "expected.toml").read_text())["paper_cartesian"]
 
 
 @pytest.fixture(scope="module")
