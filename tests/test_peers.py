@@ -20,7 +20,8 @@ from atls.robots import InverseDynamics
 from atls.run import run, scaler_context, setup
 from atls.scalers.dahl_nielsen import TimeLawInverse
 from atls.scalers.symmetric import SymmetricFilter, symmetric_law
-from atls.scalers.toppra_peer import _torque_residual, path_dynamics, time_optimal_profile
+from atls.lookahead import path_dynamics
+from atls.scalers.toppra_peer import _torque_residual, time_optimal_profile
 from atls.timelaws import PiecewisePolynomial, Trapezoidal, paper_timelaw
 
 PEERS = ("symmetric", "dahl_nielsen", "ruckig", "toppra")
@@ -282,7 +283,7 @@ def test_toppra_friction_enters_the_torque_constraint(arm):
     assert prof.iterations > 2
     assert prof.torque_excess_rel <= 1e-6
     # joint velocities within (7) at the gridpoints
-    g = path_dynamics(s.path, dyn, prof.ss)
+    g = path_dynamics(dyn, s.path, s.robot.limits, prof.ss)
     qd = np.array([s.path.evaluate(float(x), np.zeros((3, 2)))[1] for x in prof.ss]) * prof.sd[:, None]
     assert np.all(qd <= lim.qdot_max * (1 + 1e-6)) and np.all(qd >= lim.qdot_min * (1 + 1e-6))
     # the same computation with friction left out, then checked with it
@@ -293,7 +294,7 @@ def test_toppra_friction_enters_the_torque_constraint(arm):
     # friction is linear in sdot: the torques of the final profile, recomputed directly
     u = prof.u[:, None]
     x = prof.sd[:-1, None]
-    tau = g["a"][:-1] * u + g["b"][:-1] * x ** 2 + g["f"][:-1] * x + g["g"][:-1]
+    tau = g.a[:-1] * u + g.b[:-1] * x ** 2 + g.f[:-1] * x + g.g[:-1]
     G = np.zeros((3, 2))
     for i in range(0, len(prof.ss) - 1, 97):
         s.path.evaluate(float(prof.ss[i]), G)

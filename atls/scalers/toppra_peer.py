@@ -44,11 +44,12 @@ from toppra.constraint.linear_constraint import canlinear_colloc_to_interpolate
 from toppra.interpolator import AbstractGeometricPath
 
 from atls.bounds import KBE
+from atls.lookahead import PathDynamics, path_dynamics
 from atls.paths import Path
 from atls.robots import InverseDynamics, Limits
 from atls.scalers import PathSample, ScalerContext, register
 
-__all__ = ["ToppraScaler", "TimeOptimalProfile", "time_optimal_profile", "path_dynamics"]
+__all__ = ["ToppraScaler", "TimeOptimalProfile", "time_optimal_profile"]
 
 
 class _GeometricPath(AbstractGeometricPath):
@@ -73,23 +74,6 @@ class _GeometricPath(AbstractGeometricPath):
     @property
     def path_interval(self) -> np.ndarray:
         return np.array([self.path.x_start, self.path.x_end])
-
-
-def path_dynamics(path: Path, dynamics: InverseDynamics, ss: np.ndarray) -> dict[str, np.ndarray]:
-    """``a, b, f, g`` of the dynamics along the path at the positions ``ss``, each ``(len(ss), n)``."""
-    n = path.n
-    G = np.zeros((3, n))
-    zero = np.zeros(n)
-    out = {k: np.empty((ss.size, n)) for k in ("a", "b", "f", "g")}
-    for i, s in enumerate(ss):
-        path.evaluate(float(s), G)
-        g0, g1, g2 = G[0].copy(), G[1].copy(), G[2].copy()
-        grav = dynamics.tau(g0, zero, zero)  # g(Gamma) (friction times v = 0)
-        out["g"][i] = grav
-        out["a"][i] = dynamics.inertia_times(g0, g1)
-        out["b"][i] = dynamics.tau(g0, g1, g2) - dynamics.friction * g1 - grav  # H Gamma'' + c(Gamma, Gamma')
-        out["f"][i] = dynamics.friction * g1
-    return out
 
 
 class _TorqueConstraint(LinearConstraint):
@@ -152,10 +136,10 @@ class TimeOptimalProfile:
         return self._s[i] + (self._sd[i] + 0.5 * u * tau) * tau, self._sd[i] + u * tau, u
 
 
-def _torque_residual(prof: TimeOptimalProfile, dyn: dict[str, np.ndarray], tau_min: np.ndarray,
+def _torque_residual(prof: TimeOptimalProfile, dyn: PathDynamics, tau_min: np.ndarray,
                      tau_max: np.ndarray) -> tuple[float, float]:
     """Largest torque excess over (6), friction included, at both ends of every segment (absolute, relative)."""
-    a, b, f, g = dyn["a"], dyn["b"], dyn["f"], dyn["g"]
+    a, b, f, g = dyn.a, dyn.b, dyn.f, dyn.g
     sd, u = prof.sd, prof.u[:, None]
     x = (sd ** 2)[:, None]
     fr = f * sd[:, None]
@@ -175,7 +159,7 @@ def time_optimal_profile(path: Path, dynamics: InverseDynamics, limits: Limits, 
     if not 0.0 <= torque_margin < 1.0:
         raise ValueError(f"torque_margin must be in [0, 1), got {torque_margin}")
     ss = np.linspace(path.x_start, path.x_end, int(grid_points))
-    dyn = path_dynamics(path, dynamics, ss)
+    dyn = path_dynamics(dynamics, path, limits, ss)
     mid = 0.5 * (limits.tau_max + limits.tau_min)
     half = 0.5 * (limits.tau_max - limits.tau_min) * (1.0 - torque_margin)
     tau_min, tau_max = mid - half, mid + half
@@ -185,8 +169,8 @@ def time_optimal_profile(path: Path, dynamics: InverseDynamics, limits: Limits, 
     sd = None
     iterations = 0
     for iterations in range(1, max_iterations + 1):
-        c = dyn["g"] + dyn["f"] * sd_prev[:, None]
-        torque = _TorqueConstraint(dyn["a"], dyn["b"], c, tau_min, tau_max, ss)
+        c = dyn.g + dyn.f * sd_prev[:, None]
+        torque = _TorqueConstraint(dyn.a, dyn.b, c, tau_min, tau_max, ss)
         algo = toppra.algorithm.TOPPRA([velocity, torque], gpath, gridpoints=ss, solver_wrapper="seidel",
                                        parametrizer="ParametrizeConstAccel")
         result = algo.compute_parameterization(0.0, 0.0)
@@ -196,7 +180,7 @@ def time_optimal_profile(path: Path, dynamics: InverseDynamics, limits: Limits, 
                                "the path is not feasible at rest under these limits")
         delta = float(np.max(np.abs(sd - sd_prev)))
         sd_prev = sd
-        if not np.any(dyn["f"]) or delta <= tol * max(1.0, float(sd.max())):
+        if not np.any(dyn.f) or delta <= tol * max(1.0, float(sd.max())):
             break
     prof = TimeOptimalProfile(ss, sd)
     prof.iterations = iterations
