@@ -157,6 +157,26 @@ def _velocity_limits_from_mujoco(m: mujoco.MjModel) -> np.ndarray:
     return np.full(m.njnt, np.nan)
 
 
+def _set_motor_ranges(spec: mujoco.MjSpec, tau_min: np.ndarray, tau_max: np.ndarray) -> None:
+    """Torque bounds given by the config become the motors' ranges too, so that the
+    plant can apply every torque the controller may command (and no more)."""
+    joints = [j.name for j in spec.joints]
+    for a in spec.actuators:
+        if a.trntype != mujoco.mjtTrn.mjTRN_JOINT or a.target not in joints:
+            continue
+        j = joints.index(a.target)
+        gear = float(a.gear[0]) or 1.0
+        gain = float(a.gainprm[0]) if a.gaintype == mujoco.mjtGain.mjGAIN_FIXED else 1.0
+        force = sorted([tau_min[j] / gear, tau_max[j] / gear])
+        a.forcerange = force
+        a.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        a.ctrlrange = sorted([force[0] / (gain or 1.0), force[1] / (gain or 1.0)])
+        a.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+    for j, joint in enumerate(spec.joints):
+        if joint.actfrclimited == mujoco.mjtLimited.mjLIMITED_TRUE or np.any(joint.actfrcrange):
+            joint.actfrcrange = [tau_min[j], tau_max[j]]
+
+
 def _add_clock(spec: mujoco.MjSpec) -> None:
     sensor = spec.add_sensor()
     sensor.type = mujoco.mjtSensor.mjSENS_CLOCK
@@ -207,6 +227,9 @@ def load_robot(
     vmx = np.asarray(qdot_max, dtype=float) if qdot_max is not None else vmax
     vmn = np.asarray(qdot_min, dtype=float) if qdot_min is not None else -vmx
     limits = Limits(tmin.copy(), tmax.copy(), vmn.copy(), vmx.copy())
+    if (tau_max is not None or tau_min is not None) and not limits.problems():
+        _set_motor_ranges(spec, limits.tau_min, limits.tau_max)
+        mj_model = spec.compile()
     clock = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_SENSOR, CLOCK_SENSOR)
     return Robot(
         name=spec.modelname or path.stem,

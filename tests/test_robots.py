@@ -203,8 +203,9 @@ def test_limits_overridden_by_arguments():
     r = load_robot(MODEL, tau_min=[-5.0, -6.0])  # only the lower torque bound given
     np.testing.assert_array_equal(r.limits.tau_min, [-5.0, -6.0])
     np.testing.assert_array_equal(r.limits.tau_max, [15.0, 15.0])
-    # overriding must not change the model
-    assert r.mj_model.actuator_forcerange[0].tolist() == [-15.0, 15.0]
+    # the motors take the bounds the limits now say (the plant applies what the controller commands)
+    assert r.mj_model.actuator_forcerange[0].tolist() == [-5.0, 15.0]
+    assert load_robot(MODEL).mj_model.actuator_forcerange[0].tolist() == [-15.0, 15.0]
 
 
 def test_timestep_and_integrator_arguments():
@@ -262,3 +263,19 @@ def test_model_limits_with_narrower_ctrlrange(tmp_path):
     np.testing.assert_array_equal(hi, [10.0, 10.0])
     np.testing.assert_array_equal(robot.limits.tau_max, hi)
     np.testing.assert_array_equal(robot.limits.tau_min, lo)
+
+
+def test_config_torque_bounds_become_the_motor_ranges():
+    """A torque bound above the model's motor range would be clipped silently by MuJoCo:
+    the overridden bounds are the motors' ranges too."""
+    import mujoco
+
+    from atls.robots import load_robot
+
+    r = load_robot(REPO / "models" / "planar_2r.xml", tau_max=[100.0, 30.0])
+    np.testing.assert_array_equal(r.mj_model.actuator_ctrlrange, [[-100, 100], [-30, 30]])
+    np.testing.assert_array_equal(r.mj_model.actuator_forcerange, [[-100, 100], [-30, 30]])
+    d = mujoco.MjData(r.mj_model)
+    d.ctrl[:] = [95.0, 29.0]
+    mujoco.mj_forward(r.mj_model, d)
+    np.testing.assert_allclose(d.qfrc_actuator, [95.0, 29.0])

@@ -1,0 +1,113 @@
+"""Benchmark: the same 40-run sweep with 1 and with all workers, on the local pool and on a local Ray instance.
+
+The sweep: the paper's experiment (14 s simulated per run), scalers ``none`` and
+``atls``, noise at the paper's amplitude and at 2x, 10 seeds each.  For each
+backend and worker count it prints the wall time of the runs (from the start of
+the sweep, worker start-up included, to the last row written; a local Ray
+instance's own start is timed apart, as a cluster pays it once), the runs per
+minute, and the parallel efficiency: the throughput with N workers over N times
+the throughput with 1.  Targets: efficiency >= 0.85 locally, and Ray's
+throughput within 15 % of the local pool's.  The cases run interleaved (local 1,
+Ray 1, local N, Ray N); ``--repeat R`` runs them R times and keeps the best of
+each.  The load average is printed after every case, since other processes
+take cores from the workers.
+
+    python benchmarks/sweep.py [--workers N] [--seeds 10] [--backends local,ray] [--duration 14] [--repeat 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+from atls import sweep as sw
+from atls.config import DEFAULT_CONFIG, REPO_ROOT
+
+SWEEP = """
+[sweep]
+run = "filter_noise"
+seeds = {seeds}
+noise_scale = [1.0, 2.0]
+scaler = ["none", "atls"]
+"""
+
+
+def load() -> str:
+    la = os.getloadavg()
+    return f"load average {la[0]:.2f} {la[1]:.2f} {la[2]:.2f}"
+
+
+def make_sweep(tmp: Path, seeds: int, duration: float) -> sw.Sweep:
+    text = DEFAULT_CONFIG.read_text().replace("duration = 14.0", f"duration = {duration}").replace(
+        'name = "paper_cartesian"', 'name = "bench_sweep"').replace(
+        '"../models/cartesian_planar.xml"', f'"{REPO_ROOT / "models" / "cartesian_planar.xml"}"')
+    p = tmp / "bench_sweep.toml"
+    p.write_text(text + SWEEP.format(seeds=seeds))
+    return sw.load_sweep(p)
+
+
+def measure(s: sw.Sweep, out: Path, backend: str, workers: int) -> tuple[float, int, float]:
+    """(wall time of the runs, runs, Ray start time or 0)."""
+    if backend == "ray":
+        t0 = time.perf_counter()
+        with sw.ray_session(workers, None):
+            start = time.perf_counter() - t0
+            res = sw.run_sweep(s, out, workers=workers, backend="ray", force=True, progress=False, report=False)
+        return res.wall_s, res.new_runs, start
+    res = sw.run_sweep(s, out, workers=workers, backend="local", force=True, progress=False, report=False)
+    return res.wall_s, res.new_runs, 0.0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--workers", type=int, default=sw.default_workers(), help="N (default: all cores)")
+    ap.add_argument("--seeds", type=int, default=10, help="seeds per cell (4 cells; default 10: 40 runs)")
+    ap.add_argument("--duration", type=float, default=14.0, help="simulated seconds per run (default 14)")
+    ap.add_argument("--backends", default="local,ray", help="comma-separated: local, ray (default both)")
+    ap.add_argument("--repeat", type=int, default=1, help="measure each case this many times, keep the best")
+    args = ap.parse_args()
+    backends = [b for b in args.backends.split(",") if b]
+    if "ray" in backends:
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            print(f"skipping ray: {sw.RAY_INSTALL}")
+            backends.remove("ray")
+    n = args.workers
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        s = make_sweep(tmp, args.seeds, args.duration)
+        print(f"sweep: {len(s.points)} runs of {args.duration:g} s simulated (paper experiment; none, atls; "
+              f"noise x1, x2; {args.seeds} seeds); {os.cpu_count()} CPUs, {sw.default_workers()} usable")
+        print(f"before: {load()}")
+        rates: dict[tuple[str, int], float] = {}
+        # interleaved (local 1, ray 1, local N, ray N), so that the pairs compared run close in time;
+        # with --repeat, the best of the repeats counts (other processes only ever slow a run down)
+        for _ in range(args.repeat):
+            for w in dict.fromkeys((1, n)):
+                for b in backends:
+                    wall, runs, start = measure(s, tmp / f"{b}{w}", b, w)
+                    rate = runs / wall * 60
+                    rates[(b, w)] = max(rates.get((b, w), 0.0), rate)
+                    extra = f" (Ray start {start:.1f} s, not included)" if b == "ray" else ""
+                    print(f"  {b:5s} {w:2d} worker{'s' if w > 1 else ' '}: {runs} runs in {wall:6.1f} s = "
+                          f"{rate:6.1f} runs/min{extra}   [{load()}]", flush=True)
+        print("results" + (f" (best of {args.repeat})" if args.repeat > 1 else "") + ":")
+        for b in backends:
+            if n > 1:
+                eff = rates[(b, n)] / (n * rates[(b, 1)])
+                target = "  (target >= 0.85)" if b == "local" else ""
+                print(f"  {b:5s} parallel efficiency with {n} workers: {eff:.3f}{target}")
+        if "local" in backends and "ray" in backends:
+            for w in dict.fromkeys((1, n)):
+                r = rates[("ray", w)] / rates[("local", w)]
+                print(f"  ray / local throughput with {w} worker{'s' if w > 1 else ''}: {r:.3f}  "
+                      f"(target >= 0.85, within 15 %)")
+        print(f"after: {load()}")
+
+
+if __name__ == "__main__":
+    main()
