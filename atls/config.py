@@ -340,7 +340,8 @@ def parse_experiment(file: Path, doc: dict) -> Experiment:
         seen.add(rname)
         scaler = rr.get("scaler", "str")
         if scaler not in scalers.names():
-            raise rr.error("scaler", f"unknown scaler {scaler!r}; known: {', '.join(scalers.names())}")
+            missing = "".join(f"; {m} {why}" for m, why in sorted(scalers.unavailable().items()))
+            raise rr.error("scaler", f"unknown scaler {scaler!r}; known: {', '.join(scalers.names())}{missing}")
         options = rr.get("options", "table", {})
         allowed = scalers.options_of(scaler)
         for ok, ov in options.items():

@@ -382,10 +382,12 @@ def paper_runs(tmp_path_factory):
     runs = [
         RunSpec("atls", "atls"),
         RunSpec("atls_lookahead", "atls_lookahead"),
-        RunSpec("atls_lookahead_free_end", "atls_lookahead", {"stop_at_end": False}),
+        RunSpec("atls_lookahead_rest_end", "atls_lookahead", {"stop_at_end": True}),
         RunSpec("atls_noise", "atls", noise=noise),
-        RunSpec("atls_lookahead_noise", "atls_lookahead", noise=noise),
-        RunSpec("atls_lookahead_noise_margin0", "atls_lookahead", {"lookahead_margin": 0.0}, noise),
+        # the margin's effect shows where the look-ahead is active: braking to rest at the end
+        RunSpec("atls_lookahead_noise", "atls_lookahead", {"stop_at_end": True}, noise),
+        RunSpec("atls_lookahead_noise_margin0", "atls_lookahead", {"lookahead_margin": 0.0, "stop_at_end": True},
+                noise),
     ]
     return e, _summary(e, runs, tmp_path_factory.mktemp("paper"))
 
@@ -393,18 +395,19 @@ def paper_runs(tmp_path_factory):
 @pytest.mark.slow
 def test_paper_same_completion_and_e_max(paper_runs):
     """Where r asks for no more than the robot can give, the look-ahead changes nothing
-    that matters: the completion time is atls's (to the sample) when the end is left
-    free as atls leaves it, and e_max is no larger than 1.2 times atls's.  With the
-    default end at rest the motion stops at x_end instead of running past it (r stops
+    that matters: with the default free end the completion time is atls's (to the
+    sample), and e_max is no larger than 1.2 times atls's.  With the end at rest
+    (stop_at_end = true) the motion stops at x_end instead of running past it (r stops
     abruptly at 8 s), which costs the braking from r's last speed pi/6: under 0.1 s."""
     e, rows = paper_runs
-    plain, la, free = rows["atls"], rows["atls_lookahead"], rows["atls_lookahead_free_end"]
+    plain, la, rest = rows["atls"], rows["atls_lookahead"], rows["atls_lookahead_rest_end"]
     print(f"paper: t_complete atls {plain['t_complete']:.3f} s, atls_lookahead {la['t_complete']:.3f} s "
-          f"(free end {free['t_complete']:.3f} s); e_max ratio to atls {la['e_max'] / plain['e_max']:.3f} "
-          f"(free end {free['e_max'] / plain['e_max']:.3f})")
-    assert free["t_complete"] == pytest.approx(plain["t_complete"], abs=0.5 * e.sample_time)
-    assert plain["t_complete"] < la["t_complete"] <= plain["t_complete"] + 0.1
-    for r in (la, free):
+          f"(end at rest {rest['t_complete']:.3f} s); e_max ratio to atls {la['e_max'] / plain['e_max']:.3f} "
+          f"(end at rest {rest['e_max'] / plain['e_max']:.3f})")
+    assert la["t_complete"] == pytest.approx(plain["t_complete"], abs=0.5 * e.sample_time)
+    assert plain["t_complete"] < rest["t_complete"] <= plain["t_complete"] + 0.1
+    assert rest["x_overshoot"] < 1e-3 < plain["x_overshoot"]
+    for r in (la, rest):
         assert r["e_max"] <= 1.2 * plain["e_max"]
         assert r["torque_excess"] <= TORQUE_TOL * 15.0
         assert r["infeasible_s"] == 0.0
@@ -416,7 +419,7 @@ def test_paper_noise_margin_effect(paper_runs):
     """The paper's noise case (the filter_noise run's noise): the noise enters the KBE's
     range through the feedback terms (about +-4.4 N of +-15 N here), so with margin 0
     the filter cannot brake as hard as the look-ahead planned and overshoots ``v_c``
-    (most at the stop at the path's end); the default margin keeps that fraction of
+    (most at the stop at the path's end, with stop_at_end = true); the default margin keeps that fraction of
     the range in reserve and the overshoot shrinks by more than 5 times, and with it
     the joint-velocity reference's excess over (7)."""
     e, rows = paper_runs

@@ -65,6 +65,7 @@ class ScalerContext:
 
 
 _REGISTRY: dict[str, Callable[[ScalerContext, dict[str, Any]], Scaler]] = {}
+_UNAVAILABLE: dict[str, str] = {}
 _OPTIONS: dict[str, dict[str, type | tuple[type, ...]]] = {}
 
 
@@ -86,12 +87,21 @@ def _load_builtin() -> None:
     import pkgutil
 
     for info in pkgutil.iter_modules(__path__):
-        importlib.import_module(f"{__name__}.{info.name}")
+        try:
+            importlib.import_module(f"{__name__}.{info.name}")
+        except ModuleNotFoundError as exc:  # a peer whose library is not installed
+            _UNAVAILABLE[info.name] = f"needs the package {exc.name!r} (pip install {exc.name})"
 
 
 def names() -> list[str]:
     _load_builtin()
     return sorted(_REGISTRY)
+
+
+def unavailable() -> dict[str, str]:
+    """Scaler modules that could not be imported, with the reason (a missing package)."""
+    _load_builtin()
+    return dict(_UNAVAILABLE)
 
 
 def options_of(name: str) -> dict[str, type | tuple[type, ...]]:
@@ -102,5 +112,6 @@ def options_of(name: str) -> dict[str, type | tuple[type, ...]]:
 def build(name: str, context: ScalerContext, options: dict[str, Any] | None = None) -> Scaler:
     _load_builtin()
     if name not in _REGISTRY:
-        raise KeyError(f"unknown scaler {name!r}; known: {', '.join(sorted(_REGISTRY))}")
+        hint = "".join(f"; module {m} {why}" for m, why in sorted(_UNAVAILABLE.items()))
+        raise KeyError(f"unknown scaler {name!r}; known: {', '.join(sorted(_REGISTRY))}{hint}")
     return _REGISTRY[name](context, dict(options or {}))

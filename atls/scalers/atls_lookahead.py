@@ -27,12 +27,13 @@ Options
 ``lookahead_grid``
     Segments of the look-ahead's grid (default :data:`atls.lookahead.DEFAULT_GRID`).
 ``stop_at_end``
-    ``true`` (default): ``v_c`` brings the path to rest at ``x_end``, as the
-    offline optimum does.  ``false``: the end is left free (``v_c(x_end) =
-    xdot^+(x_end)``) and the filter brakes on r's end as ``atls`` does, past
-    ``x_end`` if r stops more abruptly than the robot can (the paper's (32)
-    does: ``rdot`` drops from pi/6 to 0 at 8 s, and ``atls`` ends 0.028 rad
-    past the ellipse's end; with the default the motion stops at ``x_end``
+    ``false`` (default): the end is left free (``v_c(x_end) = xdot^+(x_end)``)
+    and the filter brakes on r's own end as ``atls`` does, so that the
+    look-ahead stays inactive wherever r is feasible; past ``x_end`` if r stops
+    more abruptly than the robot can (the paper's (32) does: ``rdot`` drops
+    from pi/6 to 0 at 8 s, and ``atls`` ends 0.028 rad past the ellipse's end).
+    ``true``: ``v_c`` brings the path to rest at ``x_end``, as the offline
+    optimum does (on the paper's experiment the motion then stops at ``x_end``
     about 0.06 s later).
 
 The bound given to the filter
@@ -77,7 +78,7 @@ class ATLSLookaheadScaler(ATLSScaler):
         super().__init__(context, options)
         margin = float(options.get("lookahead_margin", DEFAULT_MARGIN))
         grid = options.get("lookahead_grid", DEFAULT_GRID)
-        stop = options.get("stop_at_end", True)
+        stop = options.get("stop_at_end", False)
         if not 0.0 <= margin < 1.0:
             raise ValueError(f"lookahead_margin must be in [0, 1), got {margin}")
         if isinstance(grid, bool) or not isinstance(grid, int) or grid < 1:
