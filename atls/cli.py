@@ -20,7 +20,7 @@ from typing import Sequence
 
 from atls.config import DEFAULT_CONFIG, ConfigError, Experiment, load_experiment
 from atls.outputs import OutputExists, prepare_dir, write_json
-from atls.summary import json_safe, summary_row
+from atls.summary import experiment_header, json_safe, summary_row
 from atls.tables import fmt, render
 
 __all__ = ["main"]
@@ -64,15 +64,7 @@ def run_experiment(experiment: Experiment, out_root: Path, force: bool, *, figur
         results.append(run(experiment, spec, prepared))
     rows = [summary_row(r) for r in results]
     print(format_table(experiment.name, rows), file=stream)
-    summary = {
-        "experiment": experiment.name,
-        "description": experiment.description,
-        "config": str(experiment.source),
-        "model": str(experiment.model),
-        "duration": experiment.duration,
-        "sample_time": experiment.sample_time,
-        "runs": rows,
-    }
+    summary = {**experiment_header(experiment), "runs": rows}
     written = []
     if recording:
         from atls.recording import record_experiment

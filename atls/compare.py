@@ -41,7 +41,7 @@ from typing import Sequence
 import numpy as np
 
 from atls import scalers
-from atls.summary import json_safe, summary_row
+from atls.summary import experiment_header, json_safe, summary_row
 from atls.tables import fmt, render
 from atls.config import DEFAULT_CONFIG, ConfigError, Experiment, RunSpec, load_experiment
 from atls.outputs import atomic_path, prepare_dir, write_json
@@ -276,12 +276,7 @@ def compare_experiment(experiment: Experiment, names: Sequence[str], out_root: P
         res.metrics["t_complete_over_toppra"] = r["t_complete_over_toppra"]
     print(format_compare_table(experiment.name, rows), file=stream)
     summary = {
-        "experiment": experiment.name,
-        "description": experiment.description,
-        "config": str(experiment.source),
-        "model": str(experiment.model),
-        "duration": experiment.duration,
-        "sample_time": experiment.sample_time,
+        **experiment_header(experiment),
         "kind": "compare",
         "scalers": list(names),
         "reference": {"t_end": prepared.timelaw.t_end, "x_end": prepared.path.x_end},

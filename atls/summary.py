@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["SUMMARY_FIELDS", "summary_row", "json_safe"]
+__all__ = ["SUMMARY_FIELDS", "summary_row", "json_safe", "experiment_header"]
 
 SUMMARY_FIELDS = (
     "e_max", "e_max_measured", "t_complete", "torque_saturation_s", "velocity_saturation_s",
@@ -39,3 +39,15 @@ def json_safe(v):
     if isinstance(v, list):
         return [json_safe(x) for x in v]
     return v
+
+
+def experiment_header(experiment) -> dict:
+    """The fields of summary.json that describe the experiment (the runs follow)."""
+    return {
+        "experiment": experiment.name,
+        "description": experiment.description,
+        "config": str(experiment.source),
+        "model": str(experiment.model),
+        "duration": experiment.duration,
+        "sample_time": experiment.sample_time,
+    }

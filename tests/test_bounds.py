@@ -7,6 +7,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+from conftest import ARM_XML
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -20,27 +21,6 @@ MODEL = REPO / "models" / "cartesian_planar.xml"
 KP = np.array([200.0, 200.0])
 KV = np.array([60.0, 60.0])
 
-ARM_XML = """
-<mujoco model="arm2">
-  <compiler angle="radian" autolimits="true"/>
-  <option timestep="1e-4" integrator="RK4" gravity="0 0 -9.81"><flag contact="disable"/></option>
-  <custom><numeric name="atls_velocity_limit" data="2.0 3.0"/></custom>
-  <worldbody>
-    <body name="l1" pos="0 0 0.5">
-      <joint name="j1" type="hinge" axis="0 1 0" damping="0.05"/>
-      <inertial pos="0.2 0 0.01" mass="2.0" diaginertia="0.01 0.03 0.025"/>
-      <body name="l2" pos="0.4 0 0">
-        <joint name="j2" type="hinge" axis="0 1 0" damping="0.02"/>
-        <inertial pos="0.15 0.02 0" mass="1.2" diaginertia="0.004 0.011 0.009"/>
-      </body>
-    </body>
-  </worldbody>
-  <actuator>
-    <motor name="m1" joint="j1" ctrlrange="-40 40"/>
-    <motor name="m2" joint="j2" ctrlrange="-20 20"/>
-  </actuator>
-</mujoco>
-"""
 
 
 def paper_ellipse() -> Ellipse:
