@@ -17,7 +17,7 @@ from atls.filter import Bounds
 from atls.paths import Path
 from atls.robots import InverseDynamics, Limits
 
-__all__ = ["CTTerms", "KBE", "acceleration_bounds", "velocity_bound"]
+__all__ = ["CTTerms", "KBE", "shrunk_torque_range", "acceleration_bounds", "velocity_bound"]
 
 _INF = math.inf
 
@@ -31,6 +31,16 @@ class CTTerms(NamedTuple):
     qdot_d: np.ndarray
     b1: np.ndarray
     b2: np.ndarray
+
+
+def shrunk_torque_range(limits: Limits, margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """The torque range (6) shrunk about its centre by the fraction ``margin`` in [0, 1)
+    (what is kept for the feedback terms and noise)."""
+    if not 0.0 <= margin < 1.0:
+        raise ValueError(f"margin must be in [0, 1), got {margin}")
+    mid = 0.5 * (limits.tau_max + limits.tau_min)
+    half = 0.5 * (limits.tau_max - limits.tau_min) * (1.0 - margin)
+    return mid - half, mid + half
 
 
 def acceleration_bounds(
@@ -109,10 +119,9 @@ class KBE:
             raise ValueError(f"torque_margin must be in [0, 1), got {torque_margin}")
         self.dynamics = dynamics
         self.path = path
-        mid = 0.5 * (limits.tau_max + limits.tau_min)
-        half = 0.5 * (limits.tau_max - limits.tau_min) * (1.0 - torque_margin)
-        self.tau_min = (mid - half).tolist()
-        self.tau_max = (mid + half).tolist()
+        lo, hi = shrunk_torque_range(limits, torque_margin)
+        self.tau_min = lo.tolist()
+        self.tau_max = hi.tolist()
         self.qdot_min = limits.qdot_min.tolist()
         self.qdot_max = limits.qdot_max.tolist()
         self.kp = np.asarray(kp, dtype=float)

@@ -241,6 +241,28 @@ def _noise(file: Path, v: Any, key: str) -> NoiseSpec | None:
     return NoiseSpec(kind, q_pp, qdot_pp, seed, nan_rate)
 
 
+def check_scaler_options(file: Path, key: str, scaler: str, options: dict[str, Any]) -> dict[str, Any]:
+    """The options of a scaler, checked against the names and types it registered
+    (integers accepted for floats); a ``torque_margin`` must lie in [0, 1)."""
+    from atls import scalers
+
+    allowed = scalers.options_of(scaler)
+    checked = {}
+    for ok, ov in options.items():
+        if ok not in allowed:
+            raise ConfigError(file, f"{key}.{ok}", f"unknown option of scaler {scaler!r}"
+                              + (f"; known: {', '.join(sorted(allowed))}" if allowed else "; it takes none"))
+        want = allowed[ok]
+        if want is float and isinstance(ov, int) and not isinstance(ov, bool):
+            ov = float(ov)
+        if not isinstance(ov, want) or (isinstance(ov, bool) and want is not bool):
+            raise ConfigError(file, f"{key}.{ok}", f"must be of type {getattr(want, '__name__', want)}, got {ov!r}")
+        if ok == "torque_margin" and not 0.0 <= ov < 1.0:
+            raise ConfigError(file, f"{key}.{ok}", f"must be in [0, 1), got {ov}")
+        checked[ok] = ov
+    return checked
+
+
 def resolve_model(file: Path, model: str) -> Path | None:
     p = Path(model)
     candidates = [p] if p.is_absolute() else [file.parent / p, MODELS_DIR / p]
@@ -342,20 +364,7 @@ def parse_experiment(file: Path, doc: dict) -> Experiment:
         if scaler not in scalers.names():
             missing = "".join(f"; {m} {why}" for m, why in sorted(scalers.unavailable().items()))
             raise rr.error("scaler", f"unknown scaler {scaler!r}; known: {', '.join(scalers.names())}{missing}")
-        options = rr.get("options", "table", {})
-        allowed = scalers.options_of(scaler)
-        for ok, ov in options.items():
-            if ok not in allowed:
-                raise ConfigError(file, f"run[{i}].options.{ok}", f"unknown option of scaler {scaler!r}"
-                                  + (f"; known: {', '.join(sorted(allowed))}" if allowed else "; it takes none"))
-            want = allowed[ok]
-            if want is float and isinstance(ov, int) and not isinstance(ov, bool):
-                ov = float(ov)
-                options[ok] = ov
-            if not isinstance(ov, want) or isinstance(ov, bool) and want is not bool:
-                raise ConfigError(file, f"run[{i}].options.{ok}", f"must be of type {getattr(want, '__name__', want)}, got {ov!r}")
-        if "torque_margin" in options and not 0.0 <= options["torque_margin"] < 1.0:
-            raise ConfigError(file, f"run[{i}].options.torque_margin", f"must be in [0, 1), got {options['torque_margin']}")
+        options = check_scaler_options(file, f"run[{i}].options", scaler, rr.get("options", "table", {}))
         rr.used.add("noise")
         noise = _noise(file, rt.get("noise"), f"run[{i}].noise")
         mass_scale = rr.get("mass_scale", "float", 1.0, positive=True)

@@ -81,7 +81,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from atls.bounds import velocity_bound
+from atls.bounds import shrunk_torque_range, velocity_bound
 from atls.paths import Path
 from atls.robots import InverseDynamics, Limits
 
@@ -152,15 +152,6 @@ def path_dynamics(dynamics: InverseDynamics, path: Path, limits: Limits, x: np.n
     a = out["a"]
     nz = np.abs(a) > _A_ZERO * max(float(np.abs(a).max(initial=0.0)), 1e-300)
     return PathDynamics(np.asarray(x, dtype=float), a, out["b"], out["f"], out["g"], cap, nz)
-
-
-def shrunk_torque_range(limits: Limits, margin: float) -> tuple[np.ndarray, np.ndarray]:
-    """The torque range shrunk about its centre by ``margin`` (as the KBE's ``torque_margin``)."""
-    if not 0.0 <= margin < 1.0:
-        raise ValueError(f"margin must be in [0, 1), got {margin}")
-    mid = 0.5 * (limits.tau_max + limits.tau_min)
-    half = 0.5 * (limits.tau_max - limits.tau_min) * (1.0 - margin)
-    return mid - half, mid + half
 
 
 def acceleration_range(

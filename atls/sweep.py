@@ -69,7 +69,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
-from atls.config import ConfigError, Experiment, RunSpec, _noise, load_experiment
+from atls.config import ConfigError, Experiment, RunSpec, _noise, check_scaler_options, load_experiment
 from atls.noise import NoiseSpec
 from atls.outputs import OutputExists, atomic_path, write_json
 
@@ -185,7 +185,6 @@ def _grid(file: Path, table: dict, prefix: str, defaults: dict[str, list], known
 
 
 def _options(file: Path, v: Any, known_scalers: list[str]) -> dict[str, dict[str, Any]]:
-    from atls import scalers
 
     if not isinstance(v, dict):
         raise ConfigError(file, "sweep.options", "must be a table of tables, like options.atls = { torque_margin = 0.1 }")
@@ -196,21 +195,7 @@ def _options(file: Path, v: Any, known_scalers: list[str]) -> dict[str, dict[str
             raise ConfigError(file, key, f"unknown scaler {name!r}; known: {', '.join(known_scalers)}")
         if not isinstance(opts, dict):
             raise ConfigError(file, key, f"must be a table, got {opts!r}")
-        allowed = scalers.options_of(name)
-        checked = {}
-        for ok, ov in opts.items():
-            if ok not in allowed:
-                raise ConfigError(file, f"{key}.{ok}", f"unknown option of scaler {name!r}"
-                                  + (f"; known: {', '.join(sorted(allowed))}" if allowed else "; it takes none"))
-            want = allowed[ok]
-            if want is float and isinstance(ov, int) and not isinstance(ov, bool):
-                ov = float(ov)
-            if not isinstance(ov, want) or isinstance(ov, bool) and want is not bool:
-                raise ConfigError(file, f"{key}.{ok}", f"must be of type {getattr(want, '__name__', want)}, got {ov!r}")
-            if ok == "torque_margin" and not 0.0 <= ov < 1.0:
-                raise ConfigError(file, f"{key}.{ok}", f"must be in [0, 1), got {ov}")
-            checked[ok] = ov
-        out[name] = checked
+        out[name] = check_scaler_options(file, key, name, opts)
     return out
 
 

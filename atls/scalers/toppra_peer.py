@@ -43,7 +43,7 @@ from toppra.constraint import DiscretizationType, JointVelocityConstraint, Linea
 from toppra.constraint.linear_constraint import canlinear_colloc_to_interpolate
 from toppra.interpolator import AbstractGeometricPath
 
-from atls.bounds import KBE
+from atls.bounds import KBE, shrunk_torque_range
 from atls.lookahead import PathDynamics, path_dynamics
 from atls.paths import Path
 from atls.robots import InverseDynamics, Limits
@@ -160,9 +160,7 @@ def time_optimal_profile(path: Path, dynamics: InverseDynamics, limits: Limits, 
         raise ValueError(f"torque_margin must be in [0, 1), got {torque_margin}")
     ss = np.linspace(path.x_start, path.x_end, int(grid_points))
     dyn = path_dynamics(dynamics, path, limits, ss)
-    mid = 0.5 * (limits.tau_max + limits.tau_min)
-    half = 0.5 * (limits.tau_max - limits.tau_min) * (1.0 - torque_margin)
-    tau_min, tau_max = mid - half, mid + half
+    tau_min, tau_max = shrunk_torque_range(limits, torque_margin)
     gpath = _GeometricPath(path)
     velocity = JointVelocityConstraint(np.column_stack([limits.qdot_min, limits.qdot_max]))
     sd_prev = np.zeros(ss.size)
