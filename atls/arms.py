@@ -136,9 +136,11 @@ def urdf_path(name_or_relative: str) -> Path:
 
 
 def arm_model_path(name_or_path: str | Path) -> Path:
-    """``models/<name>.xml`` of the repository for a model name, else the path itself."""
+    """The built-in model file for a model name, else the path itself."""
+    from atls import data
+
     if isinstance(name_or_path, str) and name_or_path in MODEL_NAMES:
-        return Path(__file__).resolve().parents[1] / "models" / f"{name_or_path}.xml"
+        return data.models_dir() / f"{name_or_path}.xml"
     return Path(name_or_path)
 
 

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from atls.log import Log
+from atls.log import VECTORS, Log
 from atls.noise import Sensor
 from atls.paths import Path, joint_reference
 from atls.robots import InverseDynamics, Limits
@@ -109,6 +109,7 @@ class ControlCallback:
         self.actuator_gear = np.asarray(actuator_gear, dtype=float)
         self._g = np.zeros((3, n))
         self._ref = np.zeros((3, n))
+        self._cols = tuple(log.column(name) for name in VECTORS)
         self.k = 0
         self.calls = 0
 
@@ -149,18 +150,17 @@ class ControlCallback:
 
         log = self.log
         b = ps.bounds
-        log.scalars[k] = (t, ps.r, ps.rdot, ps.x, ps.xdot, ps.xddot, b[0], b[1], b[2], b[3])
-        v = log.vectors
-        v["q"][k] = qpos
-        v["qdot"][k] = qvel
-        v["q_meas"][k] = q
-        v["qdot_meas"][k] = qdot
-        v["q_d"][k] = ref[0]
-        v["qdot_d"][k] = ref[1]
-        v["qddot_d"][k] = ref[2]
-        v["tau_cmd"][k] = tau_cmd
-        v["tau"][k] = tau
-        if ps.infeasible:
-            log._infeasible[k] = True
+        row = log.row(k)
+        row[:11] = (t, ps.r, ps.rdot, ps.x, ps.xdot, ps.xddot, b[0], b[1], b[2], b[3], 1.0 if ps.infeasible else 0.0)
+        c = self._cols
+        row[c[0]] = qpos
+        row[c[1]] = qvel
+        row[c[2]] = q
+        row[c[3]] = qdot
+        row[c[4]] = ref[0]
+        row[c[5]] = ref[1]
+        row[c[6]] = ref[2]
+        row[c[7]] = tau_cmd
+        row[c[8]] = tau
         log.length = k + 1
         self.k = k + 1

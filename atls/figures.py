@@ -27,12 +27,13 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable, Sequence
 
-import mujoco
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from atls.display import display_limit, has_bounds
 from atls.outputs import atomic_path
+from atls.units import units_of
 
 __all__ = ["paper_figures", "FIGURE_FILES", "select_runs"]
 
@@ -72,48 +73,25 @@ def select_runs(results: Sequence) -> dict:
 # --- units and labels -------------------------------------------------------------------
 
 
+def _joint_label(names: Sequence[str], symbol: str, i: int) -> str:
+    """``symbol`` with joint index i + 1, and the joint's name when that says more."""
+    name = names[i] if i < len(names) else ""
+    plain = f"{symbol}{i + 1}"
+    return plain if name in ("", f"q{i + 1}", plain) else f"{plain} ({name})"
+
+
 class _Units:
-    """Units of joint quantities (slide: m, N; hinge: rad, N m) and of the path parameter."""
+    """The robot's units (:func:`atls.units.units_of`) and joint names, for labels."""
 
     def __init__(self, setup) -> None:
-        m = setup.robot.mj_model
-        kinds = {int(m.jnt_type[j]) for j in range(m.njnt)}
-        slide, hinge = int(mujoco.mjtJoint.mjJNT_SLIDE), int(mujoco.mjtJoint.mjJNT_HINGE)
-        if kinds == {slide}:
-            self.q, self.qdot, self.tau = "m", "m/s", "N"
-        elif kinds == {hinge}:
-            self.q, self.qdot, self.tau = "rad", "rad/s", "N m"
-        else:
-            self.q, self.qdot, self.tau = "m or rad", "m/s or rad/s", "N or N m"
-        from atls.paths import Ellipse  # the ellipse is parametrized by an angle
-
-        self.x = "rad" if isinstance(setup.path, Ellipse) else "path units"
-        self.xdot = "rad/s" if self.x == "rad" else f"{self.x}/s"
-        self.xddot = "rad/s²" if self.x == "rad" else f"{self.x}/s²"
+        self.u = units_of(setup.robot, setup.path)
         self.joints = [str(n) for n in setup.robot.joint_names]
 
+    def __getattr__(self, name: str) -> str:
+        return getattr(self.__dict__["u"], name)
+
     def joint(self, symbol: str, i: int) -> str:
-        """``symbol`` with joint index i + 1, and the joint's name when that says more."""
-        name = self.joints[i] if i < len(self.joints) else ""
-        plain = f"{symbol}{i + 1}"
-        return plain if name in ("", f"q{i + 1}", plain) else f"{plain} ({name})"
-
-
-def _clip_for_display(u: np.ndarray, reference: np.ndarray, factor: float = 1.5) -> tuple[np.ndarray, float]:
-    """Clip ``u`` to ``±L``, ``L = factor * max(max |reference|, 99th percentile of finite |u|)``."""
-    u = np.asarray(u, dtype=float)
-    finite = u[np.isfinite(u)]
-    scale = float(np.percentile(np.abs(finite), 99)) if finite.size else 0.0
-    ref = np.asarray(reference, dtype=float)
-    ref = ref[np.isfinite(ref)]
-    if ref.size:
-        scale = max(scale, float(np.max(np.abs(ref))))
-    limit = factor * scale if scale > 0 else 1.0
-    return np.clip(u, -limit, limit), limit
-
-
-def _has_bounds(log) -> bool:
-    return bool(np.isfinite(log.v_max).any() or np.isfinite(log.u_max).any())
+        return _joint_label(self.joints, symbol, i)
 
 
 # --- panels -----------------------------------------------------------------------------
@@ -183,7 +161,8 @@ def _xdot(ax, result, u: _Units) -> None:
     log = result.log
     ax.plot(log.t, log.xdot, color="C0", lw=1.4, label="ẋ")
     if np.isfinite(log.v_max).any():
-        vmax, _ = _clip_for_display(log.v_max, log.xdot, factor=1.3)
+        limit = display_limit(log.v_max, log.xdot, factor=1.3)
+        vmax = np.clip(log.v_max, -limit, limit)
         ax.plot(log.t, vmax, color="C3", ls=":", lw=1.4, label="ẋ⁺ (velocity bound)")
     ax.set_ylabel(f"ẋ [{u.xdot}]")
     ax.set_ylim(bottom=min(0.0, float(np.nanmin(log.xdot))) - 0.05)
@@ -193,7 +172,8 @@ def _xdot(ax, result, u: _Units) -> None:
 def _xddot(ax, result, u: _Units) -> None:
     log = result.log
     bounds = np.column_stack([log.u_min, log.u_max])
-    shown, limit = _clip_for_display(bounds, log.xddot)
+    limit = display_limit(bounds, log.xddot)
+    shown = np.clip(bounds, -limit, limit)
     noisy = result.spec.noise is not None
     lw = 0.6 if noisy else 1.3
     ax.plot(log.t, shown[:, 1], color="C3", ls=":", lw=lw, label="U⁺")
@@ -222,7 +202,7 @@ def _plane(ax, result, setup, u: _Units) -> None:
     ax.set_xlabel(f"{u.joint('q', 0)} [{u.q}]")
     ax.set_ylabel(f"{u.joint('q', 1)} [{u.q}]")
     ax.grid(True, alpha=0.3)
-    e = result.metrics.get("e_max")
+    e = result.metrics.e_max
     if e is not None:
         ax.plot([], [], " ", label=f"e_max = max ||q_d - q|| = {e:.4g} {u.q}")
     ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, fontsize=8, frameon=False)
@@ -279,7 +259,7 @@ def _fig6(run, setup, u: _Units) -> Figure:
     _velocities(ax[3], run, setup, u)
     for a, letter in zip(ax, "abcd"):
         _panel_label(a, letter)
-    e = run.metrics.get("e_max")
+    e = run.metrics.e_max
     extra = f", e_max = {e:.4g} {u.q}" if e is not None else ""
     fig.suptitle(f"Fig. 6 — with the ATLS filter: {_run_caption(run)}{extra}", fontsize=11)
     return fig
@@ -292,7 +272,7 @@ def _fig7(run, setup, u: _Units) -> Figure:
     ax.plot(log.t, log.x, color="C0", lw=1.6, label="x(t), filter output")
     ax.plot(log.t, log.r, color="C3", ls="--", lw=1.4, label="r(t), nominal time-law")
     ax.axhline(setup.path.x_end, color="0.4", ls=":", lw=1.0, label="path end")
-    t_c = run.metrics.get("t_complete")
+    t_c = run.metrics.t_complete
     if t_c is not None:
         ax.axvline(t_c, color="0.6", ls="-.", lw=0.9, label=f"x reaches the end, t = {t_c:.3g} s")
     ax.set_xlabel("t [s]")
@@ -348,10 +328,10 @@ def paper_figures(out_dir: str | Path, results: Sequence, setup) -> list[Path]:
     plans: list[tuple[str, Callable[[], Figure] | None]] = []
     nf, f, nfn, fn = runs["no_filter"], runs["filter"], runs["no_filter_noise"], runs["filter_noise"]
     plans.append(("fig5", (lambda: _fig5(nf, setup, u)) if nf is not None else None))
-    plans.append(("fig6", (lambda: _fig6(f, setup, u)) if f is not None and _has_bounds(f.log) else None))
+    plans.append(("fig6", (lambda: _fig6(f, setup, u)) if f is not None and has_bounds(f.log) else None))
     plans.append(("fig7", (lambda: _fig7(f, setup, u)) if f is not None else None))
     plans.append(("fig8", (lambda: _fig8(nfn, fn, setup, u)) if nfn is not None and fn is not None else None))
-    plans.append(("fig9", (lambda: _fig9(fn, setup, u)) if fn is not None and _has_bounds(fn.log) else None))
+    plans.append(("fig9", (lambda: _fig9(fn, setup, u)) if fn is not None and has_bounds(fn.log) else None))
     written = []
     for key, make in plans:
         if make is None:

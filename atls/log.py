@@ -1,24 +1,36 @@
-"""The run log: preallocated arrays, one row per control sample."""
+"""The run log: one preallocated table, one row per control sample.
+
+Each row holds the path signals (``SCALARS``) and the joint vectors
+(``VECTORS``, ``n`` columns each) of one sample; the controller writes a row
+per sample (:meth:`Log.row`), the plant the number of velocity-clipped physics
+steps after it (``clipped_steps``).  Signals are read by name, cut to the
+``length`` rows written: ``log.x``, ``log.tau`` (an ``(length, n)`` array),
+``log.infeasible`` (bool), ``log.vel_clipped``.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["Log", "SCALAR_COLUMNS", "VECTOR_FIELDS"]
+__all__ = ["Log", "SCALARS", "VECTORS"]
 
-SCALAR_COLUMNS = ("t", "r", "rdot", "x", "xdot", "xddot", "u_min", "u_max", "v_min", "v_max")
-VECTOR_FIELDS = ("q", "qdot", "q_meas", "qdot_meas", "q_d", "qdot_d", "qddot_d", "tau_cmd", "tau")
+SCALARS = ("t", "r", "rdot", "x", "xdot", "xddot", "u_min", "u_max", "v_min", "v_max", "infeasible")
+"""Path signals per sample: time [s], the nominal r, rdot, the path motion x, xdot, xddot,
+the bounds U^-, U^+, xdot^-, xdot^+ the scaler worked under (NaN: none), and 1.0 where the
+acceleration range was empty (U^+ < U^-)."""
+
+VECTORS = ("q", "qdot", "q_meas", "qdot_meas", "q_d", "qdot_d", "qddot_d", "tau_cmd", "tau")
+"""Joint vectors per sample: true and measured state, the reference (1), (3), (4), the
+unsaturated torque command (8) and the torque applied after the saturation (6)."""
 
 
 class Log:
-    """Signals of one run, preallocated for ``n_samples`` control samples.
+    """Signals of one run, preallocated for ``n_samples`` control samples of ``n`` joints.
 
-    Scalars live in one ``(n_samples, 10)`` array ``scalars`` (columns
-    ``SCALAR_COLUMNS``), joint vectors in ``(n_samples, n)`` arrays in
-    ``vectors``; both are read as attributes (``log.x``, ``log.tau``), cut to
-    the ``length`` rows written.  ``vel_clipped[k]`` counts the physics steps
-    after sample k whose joint velocity was saturated; ``infeasible[k]`` marks
-    samples with an empty acceleration range.
+    ``table`` is ``(n_samples, len(SCALARS) + n len(VECTORS))``, NaN where unwritten;
+    :meth:`column` gives a signal's column (an int) or columns (a slice).
+    ``clipped_steps[k]`` counts the physics steps after sample k whose joint velocity was
+    saturated (7).  ``T`` is the control period, ``h`` the physics step.
     """
 
     def __init__(self, n_samples: int, n: int, T: float, h: float) -> None:
@@ -26,25 +38,37 @@ class Log:
         self.n = n
         self.T = T
         self.h = h
-        self.scalars = np.full((n_samples, len(SCALAR_COLUMNS)), np.nan)
-        self.vectors = {name: np.full((n_samples, n), np.nan) for name in VECTOR_FIELDS}
-        self._vel_clipped = np.zeros(n_samples, dtype=np.int32)
-        self._infeasible = np.zeros(n_samples, dtype=bool)
+        self._columns: dict[str, int | slice] = {name: i for i, name in enumerate(SCALARS)}
+        start = len(SCALARS)
+        for name in VECTORS:
+            self._columns[name] = slice(start, start + n)
+            start += n
+        self.table = np.full((n_samples, start), np.nan)
+        self.clipped_steps = np.zeros(n_samples, dtype=np.int32)
         self.length = 0
+
+    def column(self, name: str) -> int | slice:
+        return self._columns[name]
+
+    def row(self, k: int) -> np.ndarray:
+        """Row k of the table (a view, for the writer)."""
+        return self.table[k]
 
     @property
     def vel_clipped(self) -> np.ndarray:
-        return self._vel_clipped[: self.length]
+        return self.clipped_steps[: self.length]
 
     @property
     def infeasible(self) -> np.ndarray:
-        return self._infeasible[: self.length]
+        return self.table[: self.length, self._columns["infeasible"]] > 0.0
+
+    def signals(self) -> np.ndarray:
+        """The rows written (a view)."""
+        return self.table[: self.length]
 
     def __getattr__(self, name: str) -> np.ndarray:
         # reached only for names that are not attributes: the signals
-        if name in SCALAR_COLUMNS:
-            return self.scalars[: self.length, SCALAR_COLUMNS.index(name)]
-        vectors = self.__dict__.get("vectors")
-        if vectors is not None and name in vectors:
-            return vectors[name][: self.length]
-        raise AttributeError(name)
+        columns = self.__dict__.get("_columns")
+        if columns is None or name not in columns:
+            raise AttributeError(name)
+        return self.table[: self.length, columns[name]]

@@ -1,19 +1,92 @@
-"""Figures of merit of one run, from its log: e_max, completion time, saturations, bound checks."""
+"""Figures of merit of one run, from its log: e_max, completion time, saturations, bound checks.
+
+Units: joint quantities are in the robot's joint units (m for slides, rad for
+hinges; N or N m for torques), path quantities in path units (rad for the
+paper's ellipse), times in s.
+"""
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
+
 import numpy as np
 
-from atls.log import Log
+from atls.log import VECTORS, Log
 from atls.robots import Limits
 
-__all__ = ["compute_metrics", "COMPLETION_TOL"]
+__all__ = ["RunMetrics", "compute_metrics", "COMPLETION_TOL", "TORQUE_TOL"]
 
 COMPLETION_TOL = 1e-6
 """x counts as at the end of the path within this distance (path units)."""
 
 TORQUE_TOL = 1e-9
 """Relative tolerance on a torque bound: a command at the bound to rounding is not beyond it."""
+
+
+@dataclass(frozen=True)
+class RunMetrics:
+    """The figures of one run.  ``None`` where a figure does not exist (a path never completed)."""
+
+    e_max: float
+    """``max_k ||q_d - q||`` with the true q [joint units]."""
+    e_max_measured: float
+    """The same against the measured q (noise included) [joint units]."""
+    t_complete: float | None
+    """First sample time with ``x >= x_end - COMPLETION_TOL`` [s]."""
+    delay: float | None
+    """``t_complete`` minus the time at which r reaches its end [s]."""
+    torque_saturation_s: float
+    """Time in which some unsaturated command (8) was beyond its bound (6) [s]."""
+    velocity_saturation_s: float
+    """Physics time in which some joint velocity was clipped (7) [s]."""
+    torque_excess: float
+    """Largest excess of the unsaturated command (8) over its bound [N or N m]."""
+    velocity_ref_excess: float
+    """Largest excess of ``qdot_d = Gamma' xdot`` over its bound (7) [joint units/s]."""
+    accel_bound_violation: float
+    """Largest ``xddot - U^+`` or ``U^- - xddot`` where ``U^- <= U^+`` [path units/s^2]."""
+    velocity_bound_excess: float
+    """Largest ``xdot_k - xdot^+(x_k)`` (the bound moves with x between samples) [path units/s]."""
+    velocity_bound_excess_rel: float
+    """The same relative to the bound."""
+    infeasible_s: float
+    """Time with ``U^+ < U^-`` (no feasible acceleration) [s]."""
+    first_infeasible_t: float | None
+    """When that first happened [s]."""
+    longest_infeasible_s: float
+    """Its longest stretch [s]."""
+    infeasible_fallback: str | None
+    """The filter's answer there (``"midpoint"``), ``None`` when it never happened."""
+    zero_excluded_s: float
+    """Time whose feasible range excludes zero acceleration (gravity, friction) [s]."""
+    velocity_bound_inf_s: float
+    """Time with ``xdot^+ = inf`` (every ``Gamma'_i = 0``) [s]."""
+    x_overshoot: float
+    """How far x went past ``x_end`` [path units]."""
+    xdot_min: float
+    """The lowest path velocity [path units/s]."""
+    reverse_s: float
+    """Time with the path run backwards (``xdot < 0``) [s]."""
+    applied_torque_excess: float
+    """Largest excess of the applied torque over (6) (0 with torque saturation on) [N or N m]."""
+    finite: bool
+    """Every logged signal finite."""
+    samples: int
+    """Control samples logged."""
+    dropouts: int = 0
+    """Measurements replaced by the last finite one (NaN or inf from the sensor)."""
+    torque_held_samples: int = 0
+    """Samples whose non-finite torque command was replaced by the previous torque."""
+    velocity_clip_max: float = 0.0
+    """Largest amount a joint velocity was clipped by (7) [joint units/s]."""
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def fields(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in dataclasses.fields(cls))
 
 
 def _max_or_zero(a: np.ndarray) -> float:
@@ -30,75 +103,62 @@ def _longest_run(flags: np.ndarray) -> int:
     return int(np.max(edges[1::2] - edges[0::2]))
 
 
-def compute_metrics(log: Log, limits: Limits, x_end: float, r_t_end: float) -> dict:
-    """All figures as plain floats (JSON-ready); ``None`` where a figure does not exist.
-
-    * ``e_max``: ``max_k ||q_d - q||`` with the true q; ``e_max_measured`` with the measured q.
-    * ``t_complete``: first sample time with ``x >= x_end - COMPLETION_TOL``.
-    * ``delay``: ``t_complete`` minus the time at which r reaches the end.
-    * ``torque_saturation_s``: time in which some unsaturated command (8) left its bound (6).
-    * ``velocity_saturation_s``: physics time in which some joint velocity was clipped (7).
-    * ``torque_excess``: largest excess of the unsaturated command over its bound.
-    * ``velocity_ref_excess``: largest excess of ``qdot_d = Gamma' xdot`` over its bound.
-    * ``accel_bound_violation``: largest ``xddot - U^+`` or ``U^- - xddot`` where ``U^- <= U^+``.
-    * ``velocity_bound_excess``: largest ``xdot_k - xdot^+(x_k)`` (the bound moves with x).
-    * ``infeasible_s``, ``first_infeasible_t``, ``longest_infeasible_s``: samples with
-      ``U^+ < U^-`` (no feasible acceleration), and ``infeasible_fallback``, the
-      filter's answer there (the midpoint of the two bounds).
-    * ``zero_excluded_s``: samples whose (feasible) range excludes zero acceleration
-      (``U^+ <= 0`` or ``U^- >= 0``: gravity or friction the arm must be accelerated against).
-    * ``velocity_bound_inf_s``: samples with ``xdot^+ = inf`` (every ``Gamma'_i = 0``).
-    * ``x_overshoot``: how far x went past ``x_end``; ``xdot_min`` and ``reverse_s``: the
-      lowest path velocity and the time with the path run backwards (``xdot < 0``: where
-      an acceleration range excluding zero forces it, the acceleration bound wins).
-    """
+def _bound_figures(log: Log) -> dict:
+    """Acceleration and velocity bound checks, and the degenerate ranges met."""
     T = log.T
-    t = log.t
-    q, q_d, q_meas = log.q, log.q_d, log.q_meas
-    e = np.linalg.norm(q_d - q, axis=1)
-    e_meas = np.linalg.norm(q_d - q_meas, axis=1)
-    done = np.nonzero(log.x >= x_end - COMPLETION_TOL)[0]
-    t_complete = float(t[done[0]]) if done.size else None
-    tau_cmd, qdot_d = log.tau_cmd, log.qdot_d
-    over = np.maximum(tau_cmd - limits.tau_max, limits.tau_min - tau_cmd)
-    beyond = over > TORQUE_TOL * np.maximum(limits.tau_max, -limits.tau_min)
-    v_over = np.maximum(qdot_d - limits.qdot_max, limits.qdot_min - qdot_d)
     u_min, u_max, v_max = log.u_min, log.u_max, log.v_max
     with np.errstate(invalid="ignore", divide="ignore"):
         feasible = u_min <= u_max
         acc_viol = np.where(feasible, np.maximum(log.xddot - u_max, u_min - log.xddot), np.nan)
         vel_excess = log.xdot - v_max
         rel_excess = np.where(v_max > 0, vel_excess / v_max, np.nan)
-    infeasible = log.infeasible
-    first_inf = float(t[np.argmax(infeasible)]) if infeasible.any() else None
-    with np.errstate(invalid="ignore"):
         zero_excluded = feasible & ((u_max <= 0) | (u_min >= 0))
-    longest = _longest_run(infeasible)
+    infeasible = log.infeasible
     return {
-        "e_max": float(e.max()),
-        "e_max_measured": float(e_meas.max()),
-        "t_complete": t_complete,
-        "delay": None if t_complete is None else t_complete - r_t_end,
-        "torque_saturation_s": float(np.count_nonzero(beyond.any(axis=1)) * T),
-        "velocity_saturation_s": float(np.sum(log.vel_clipped) * log.h),
-        "torque_excess": _max_or_zero(over),
-        "velocity_ref_excess": _max_or_zero(v_over),
         "accel_bound_violation": _max_or_zero(acc_viol),
         "velocity_bound_excess": _max_or_zero(vel_excess),
         "velocity_bound_excess_rel": _max_or_zero(rel_excess),
         "infeasible_s": float(np.count_nonzero(infeasible) * T),
-        "first_infeasible_t": first_inf,
-        "longest_infeasible_s": float(longest * T),
+        "first_infeasible_t": float(log.t[np.argmax(infeasible)]) if infeasible.any() else None,
+        "longest_infeasible_s": float(_longest_run(infeasible) * T),
         "infeasible_fallback": "midpoint" if infeasible.any() else None,
         "zero_excluded_s": float(np.count_nonzero(zero_excluded) * T),
         "velocity_bound_inf_s": float(np.count_nonzero(np.isposinf(v_max)) * T),
-        "x_overshoot": float(max(np.max(log.x) - x_end, 0.0)) if log.length else 0.0,
-        "xdot_min": float(np.min(log.xdot)) if log.length else 0.0,
-        "reverse_s": float(np.count_nonzero(log.xdot < -COMPLETION_TOL) * T),
-        "applied_torque_excess": _max_or_zero(
-            np.maximum(log.tau - limits.tau_max, limits.tau_min - log.tau)
-        ),
-        "finite": bool(np.all(np.isfinite(log.scalars[: log.length, :6]))
-                       and all(np.all(np.isfinite(log.vectors[n][: log.length])) for n in log.vectors)),
-        "samples": int(log.length),
     }
+
+
+def compute_metrics(log: Log, limits: Limits, x_end: float, r_t_end: float, *, dropouts: int = 0,
+                    torque_held_samples: int = 0, velocity_clip_max: float = 0.0) -> RunMetrics:
+    """The figures of :class:`RunMetrics` from a run's log (see each field for its definition)."""
+    T = log.T
+    e = np.linalg.norm(log.q_d - log.q, axis=1)
+    e_meas = np.linalg.norm(log.q_d - log.q_meas, axis=1)
+    done = np.nonzero(log.x >= x_end - COMPLETION_TOL)[0]
+    t_complete = float(log.t[done[0]]) if done.size else None
+    tau_cmd, qdot_d = log.tau_cmd, log.qdot_d
+    over = np.maximum(tau_cmd - limits.tau_max, limits.tau_min - tau_cmd)
+    beyond = over > TORQUE_TOL * np.maximum(limits.tau_max, -limits.tau_min)
+    v_over = np.maximum(qdot_d - limits.qdot_max, limits.qdot_min - qdot_d)
+    applied_over = np.maximum(log.tau - limits.tau_max, limits.tau_min - log.tau)
+    n = log.length
+    return RunMetrics(
+        e_max=float(e.max()) if n else 0.0,
+        e_max_measured=float(e_meas.max()) if n else 0.0,
+        t_complete=t_complete,
+        delay=None if t_complete is None else t_complete - r_t_end,
+        torque_saturation_s=float(np.count_nonzero(beyond.any(axis=1)) * T),
+        velocity_saturation_s=float(np.sum(log.vel_clipped) * log.h),
+        torque_excess=_max_or_zero(over),
+        velocity_ref_excess=_max_or_zero(v_over),
+        x_overshoot=float(max(np.max(log.x) - x_end, 0.0)) if n else 0.0,
+        xdot_min=float(np.min(log.xdot)) if n else 0.0,
+        reverse_s=float(np.count_nonzero(log.xdot < -COMPLETION_TOL) * T),
+        applied_torque_excess=_max_or_zero(applied_over),
+        finite=bool(np.all(np.isfinite(log.signals()[:, :6]))
+                    and all(np.all(np.isfinite(getattr(log, name))) for name in VECTORS)),
+        samples=int(n),
+        dropouts=dropouts,
+        torque_held_samples=torque_held_samples,
+        velocity_clip_max=velocity_clip_max,
+        **_bound_figures(log),
+    )

@@ -28,6 +28,11 @@ class NoiseSpec:
     seed: int = 0
     nan_rate: float = 0.0
 
+    def describe(self) -> str:
+        """One line for a reader: ``uniform, q 0.02 and qdot 0.08 peak to peak, seed 1``."""
+        text = f"{self.kind}, q {self.q_pp:g} and qdot {self.qdot_pp:g} peak to peak, seed {self.seed}"
+        return text + (f", {self.nan_rate:g} of the samples NaN" if self.nan_rate else "")
+
     def as_dict(self) -> dict:
         return {"kind": self.kind, "q_pp": self.q_pp, "qdot_pp": self.qdot_pp, "seed": self.seed,
                 "nan_rate": self.nan_rate}

@@ -13,7 +13,9 @@ from typing import Protocol
 
 import numpy as np
 
-__all__ = ["Path", "Ellipse", "JointSpline", "joint_reference"]
+from atls.registry import Registry
+
+__all__ = ["Path", "Ellipse", "JointSpline", "joint_reference", "KINDS"]
 
 
 class Path(Protocol):
@@ -37,6 +39,9 @@ class Ellipse:
     overshoots ``x_end`` while braking (the filter cannot go back, ``xdot >= 0``)
     keeps the robot on the ellipse.
     """
+
+    unit = "rad"
+    """x is an angle."""
 
     def __init__(self, center, cos, sin, x_start: float = 0.0, x_end: float = 2 * math.pi) -> None:
         c = np.asarray(center, dtype=float)
@@ -127,3 +132,16 @@ class JointSpline:
         w[1, 1] = 2.0 * d
         w[2, 0] = 6.0 * d
         return np.matmul(w, self._c[i], out=out)
+
+
+def _builtin_kinds(registry: Registry) -> None:
+    registry.add("ellipse", Ellipse)
+    registry.add("joint_spline", JointSpline)
+    registry.add_lazy("task_ellipse", "atls.taskpaths:TaskEllipse")
+    registry.add_lazy("task_line", "atls.taskpaths:TaskLine")
+
+
+KINDS = Registry("path kind", "atls.paths", _builtin_kinds)
+"""Path kinds by name: the built-ins, ``atls.paths`` entry points, ``module:attribute`` references.
+A kind is a class whose constructor's parameters are the ``[path]`` keys; one with
+``needs_robot = True`` also gets the robot as ``robot``."""

@@ -42,6 +42,8 @@ import rerun as rr
 import rerun.blueprint as rrb
 from rerun.error_utils import RerunWarning
 
+from atls.display import display_clip, has_bounds
+from atls.robot_view import body_entities, body_poses, log_robot_geometry, moving_bodies, site_positions, tool_site, visual_model
 from atls.metrics import TORQUE_TOL
 from atls.outputs import atomic_path
 
@@ -50,7 +52,6 @@ __all__ = [
     "build_blueprint",
     "PlaneProjection",
     "joint_plane",
-    "display_clip",
     "TIMELINE",
     "RECORDING_FPS",
 ]
@@ -107,34 +108,6 @@ def joint_plane(setup) -> PlaneProjection | None:
 # --- helpers ----------------------------------------------------------------------------
 
 
-def display_clip(u: np.ndarray, reference: np.ndarray | None = None, factor: float = 1.5) -> tuple[np.ndarray, float | None]:
-    """Clip acceleration bounds to a display range; return ``(clipped, limit or None)``.
-
-    ``U^+`` and ``U^-`` are infinite where ``Gamma'`` vanishes; a plot cannot show
-    that.  The limit is ``factor`` times the larger of ``max |reference|`` and the
-    99th percentile of the finite ``|u|``; ``None`` when nothing needed clipping.
-    NaN stays NaN.
-    """
-    u = np.asarray(u, dtype=float)
-    finite = u[np.isfinite(u)]
-    scale = float(np.percentile(np.abs(finite), 99)) if finite.size else 0.0
-    if reference is not None:
-        ref = np.asarray(reference, dtype=float)
-        ref = ref[np.isfinite(ref)]
-        if ref.size:
-            scale = max(scale, float(np.max(np.abs(ref))))
-    limit = factor * scale if scale > 0 else 1.0
-    with np.errstate(invalid="ignore"):
-        outside = np.abs(u) > limit
-    if not outside.any():
-        return u, None
-    return np.clip(u, -limit, limit), limit
-
-
-def _has_bounds(log) -> bool:
-    return bool(np.isfinite(log.v_max).any() or np.isfinite(log.u_max).any() or np.isfinite(log.u_min).any())
-
-
 def _joint_labels(setup) -> list[str]:
     return [str(n) for n in setup.robot.joint_names]
 
@@ -161,10 +134,10 @@ def _metrics_markdown(result, notes: Iterable[str]) -> str:
     spec = result.spec
     lines = [f"# Run `{spec.name}`", "",
              f"* scaler: `{spec.scaler}`" + (f", options `{spec.options}`" if spec.options else ""),
-             f"* noise: {spec.noise if spec.noise is not None else 'none'}",
+             f"* noise: {spec.noise.describe() if spec.noise is not None else 'none'}",
              f"* simulated in {result.wall_s:.3f} s wall-clock", "",
              "| metric | value |", "|---|---|"]
-    for k, v in result.metrics.items():
+    for k, v in result.metrics.as_dict().items():
         lines.append(f"| {k} | {_md_value(v)} |")
     notes = list(notes)
     if notes:
@@ -172,263 +145,148 @@ def _metrics_markdown(result, notes: Iterable[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
-# --- robot geometry ---------------------------------------------------------------------
-
-
-def _wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
-    q = np.asarray(q, dtype=float)
-    return np.concatenate([q[..., 1:4], q[..., 0:1]], axis=-1)
-
-
-def _name(m: mujoco.MjModel, obj: mujoco.mjtObj, i: int, fallback: str) -> str:
-    n = mujoco.mj_id2name(m, obj, i)
-    if not n:
-        return fallback
-    return "".join(c if c.isalnum() or c in "_-." else "_" for c in n)
-
-
-def _body_entities(m: mujoco.MjModel) -> list[str]:
-    """One entity name per body (world is ``world``); unique even with duplicate names."""
-    out, seen = [], set()
-    for b in range(m.nbody):
-        name = "world" if b == 0 else _name(m, mujoco.mjtObj.mjOBJ_BODY, b, f"body{b}")
-        if name in seen:
-            name = f"{name}_{b}"
-        seen.add(name)
-        out.append(name)
-    return out
-
-
-def _geom_archetype(m: mujoco.MjModel, g: int):
-    """The Rerun archetype of geom ``g`` in its own frame, or ``None`` (planes, height fields...)."""
-    gt = mujoco.mjtGeom
-    kind = int(m.geom_type[g])
-    size = np.asarray(m.geom_size[g], dtype=float)
-    matid = int(m.geom_matid[g])
-    rgba = np.asarray(m.mat_rgba[matid] if matid >= 0 else m.geom_rgba[g], dtype=float)
-    color = [int(round(255 * float(np.clip(c, 0.0, 1.0)))) for c in rgba]
-    if kind == gt.mjGEOM_BOX:
-        return rr.Boxes3D(half_sizes=[size], colors=[color], fill_mode="solid")
-    if kind == gt.mjGEOM_SPHERE:
-        return rr.Ellipsoids3D(half_sizes=[[size[0]] * 3], colors=[color], fill_mode="solid")
-    if kind == gt.mjGEOM_ELLIPSOID:
-        return rr.Ellipsoids3D(half_sizes=[size], colors=[color], fill_mode="solid")
-    if kind == gt.mjGEOM_CAPSULE:
-        # Rerun's capsule runs from the origin along +z; MuJoCo's is centred.
-        return rr.Capsules3D(lengths=[2 * size[1]], radii=[size[0]], translations=[[0.0, 0.0, -size[1]]],
-                             colors=[color])
-    if kind == gt.mjGEOM_CYLINDER:
-        return rr.Cylinders3D(lengths=[2 * size[1]], radii=[size[0]], colors=[color], fill_mode="solid")
-    if kind == gt.mjGEOM_MESH:
-        mid = int(m.geom_dataid[g])
-        if mid < 0 or m.nmeshvert == 0:
-            return None
-        v0, nv = int(m.mesh_vertadr[mid]), int(m.mesh_vertnum[mid])
-        f0, nf = int(m.mesh_faceadr[mid]), int(m.mesh_facenum[mid])
-        if nv == 0 or nf == 0:
-            return None
-        verts = np.asarray(m.mesh_vert[v0 : v0 + nv], dtype=np.float32)
-        faces = np.asarray(m.mesh_face[f0 : f0 + nf], dtype=np.uint32)
-        return rr.Mesh3D(vertex_positions=verts, triangle_indices=faces, albedo_factor=color)
-    return None  # plane, height field, SDF
-
-
-def _log_robot_geometry(rec: rr.RecordingStream, root: str, m: mujoco.MjModel, bodies: list[str]) -> None:
-    rec.log(root, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    taken: set[str] = set()
-    for g in range(m.ngeom):
-        arch = _geom_archetype(m, g)
-        if arch is None:
-            continue
-        b = int(m.geom_bodyid[g])
-        name = _name(m, mujoco.mjtObj.mjOBJ_GEOM, g, f"geom{g}")
-        path = f"{root}/{bodies[b]}/{name}"
-        if path in taken:
-            path = f"{path}_{g}"
-        taken.add(path)
-        rec.log(path, rr.Transform3D(translation=m.geom_pos[g], quaternion=_wxyz_to_xyzw(m.geom_quat[g])),
-                static=True)
-        rec.log(path, arch, static=True)
-
-
-def _body_poses(m: mujoco.MjModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """World positions ``(N, nbody, 3)`` and xyzw quaternions ``(N, nbody, 4)`` for joint rows ``q``."""
-    d = mujoco.MjData(m)
-    N = q.shape[0]
-    pos = np.empty((N, m.nbody, 3))
-    quat = np.empty((N, m.nbody, 4))
-    nq = min(m.nq, q.shape[1])
-    for k in range(N):
-        d.qpos[:nq] = q[k, :nq]
-        mujoco.mj_kinematics(m, d)
-        pos[k] = d.xpos
-        quat[k] = d.xquat
-    return pos, _wxyz_to_xyzw(quat)
-
-
-def _moving_bodies(m: mujoco.MjModel) -> list[int]:
-    """Bodies whose pose can change: those with a joint, or below one (not welded to the world)."""
-    return [b for b in range(1, m.nbody) if int(m.body_weldid[b]) != 0]
-
-
 # --- one run ----------------------------------------------------------------------------
 
 
-def _record_run(rec: rr.RecordingStream, result, setup, plane: PlaneProjection | None) -> None:
-    log = result.log
-    name = result.spec.name
-    base = f"runs/{name}"
-    n = log.n
-    limits = setup.robot.limits
-    jl = _joint_labels(setup)
-    jcol = [_JOINT_COLORS[i % len(_JOINT_COLORS)] for i in range(n)]
-    t = np.asarray(log.t, dtype=float)
-    if t.size == 0:
-        rec.log(f"{base}/metrics", rr.TextDocument(_metrics_markdown(result, ["empty log"]),
-                                                    media_type="text/markdown"), static=True)
-        return
-    times = [rr.TimeColumn(TIMELINE, duration=t)]
-    notes: list[str] = []
+def _path_points(path, points: int = PATH_POINTS) -> np.ndarray:
+    """``Gamma(x)`` at ``points`` values of x from ``x_start`` to ``x_end``: ``(points, n)``."""
+    g = np.zeros((3, path.n))
+    out = np.empty((points, path.n))
+    for i, x in enumerate(np.linspace(path.x_start, path.x_end, points)):
+        path.evaluate(float(x), g)
+        out[i] = g[0]
+    return out
 
-    def series(path: str, values: np.ndarray, names: Sequence[str], colors, widths=None) -> None:
+
+class _RunRecorder:
+    """The entities of one run under ``runs/<name>``, one method per group; ``notes`` collects
+    what the metrics panel should say about how they are drawn."""
+
+    def __init__(self, rec: rr.RecordingStream, result, setup) -> None:
+        self.rec, self.result, self.setup, self.log = rec, result, setup, result.log
+        self.base = f"runs/{result.spec.name}"
+        self.t = np.asarray(self.log.t, dtype=float)
+        self.times = [rr.TimeColumn(TIMELINE, duration=self.t)]
+        self.notes: list[str] = []
+        step = max(1, int(round(1.0 / (RECORDING_FPS * self.log.T))))
+        idx = np.arange(0, self.log.length, step)
+        if idx.size and idx[-1] != self.log.length - 1:
+            idx = np.append(idx, self.log.length - 1)
+        self.idx = idx  # decimated samples for the 3D robot and the moving point
+        self.times_dec = [rr.TimeColumn(TIMELINE, duration=self.t[idx])]
+
+    def series(self, path: str, values: np.ndarray, names: Sequence[str], colors, widths=None) -> None:
         values = np.ascontiguousarray(values, dtype=float)
         if values.ndim == 1:
             values = values[:, None]
-        rec.send_columns(path, indexes=times, columns=rr.Scalars.columns(scalars=values))
-        rec.log(path, _series_style(names, colors, widths), static=True)
+        self.rec.send_columns(f"{self.base}/{path}", indexes=self.times, columns=rr.Scalars.columns(scalars=values))
+        self.rec.log(f"{self.base}/{path}", _series_style(names, colors, widths), static=True)
 
-    def constant(path: str, values: np.ndarray, names: Sequence[str], colors) -> None:
+    def constant(self, path: str, values: np.ndarray, names: Sequence[str], colors) -> None:
         """Constant lines over the run: two rows, at the first and the last sample."""
         v = np.asarray(values, dtype=float)
-        rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=[t[0], t[-1]])],
-                         columns=rr.Scalars.columns(scalars=np.vstack([v, v])))
-        rec.log(path, _series_style(names, colors, [1.0] * len(names)), static=True)
+        t = self.t
+        self.rec.send_columns(f"{self.base}/{path}", indexes=[rr.TimeColumn(TIMELINE, duration=[t[0], t[-1]])],
+                              columns=rr.Scalars.columns(scalars=np.vstack([v, v])))
+        self.rec.log(f"{self.base}/{path}", _series_style(names, colors, [1.0] * len(names)), static=True)
 
-    # Time-law: x and r, xdot and its bound, xddot and U bounds.
-    bounded = _has_bounds(log)
-    series(f"{base}/timelaw/x", np.column_stack([log.x, log.r]), ["x", "r"], [_BLUE, _RED])
-    if bounded:
-        series(f"{base}/timelaw/xdot", np.column_stack([log.xdot, log.v_max]), ["xdot", "xdot_max"],
-               [_BLUE, _RED], [2.0, 1.0])
-        u = np.column_stack([log.u_min, log.u_max])
-        u_show, lim = display_clip(u, log.xddot)
+    def timelaw(self) -> None:
+        """x and r, xdot and its bound, xddot and the U bounds."""
+        log = self.log
+        self.series("timelaw/x", np.column_stack([log.x, log.r]), ["x", "r"], [_BLUE, _RED])
+        if not has_bounds(log):
+            self.series("timelaw/xdot", log.xdot, ["xdot"], [_BLUE])
+            self.series("timelaw/xddot", log.xddot, ["xddot"], [_BLUE])
+            self.notes.append(f"scaler `{self.result.spec.scaler}` computes no bounds: xdot_max, U_min, U_max "
+                              "are not shown")
+            return
+        self.series("timelaw/xdot", np.column_stack([log.xdot, log.v_max]), ["xdot", "xdot_max"],
+                    [_BLUE, _RED], [2.0, 1.0])
+        u_show, lim = display_clip(np.column_stack([log.u_min, log.u_max]), log.xddot)
         if lim is not None:
-            notes.append(f"U bounds are clipped to ±{lim:.3g} in the plot (they are infinite where Gamma' = 0)")
-        series(f"{base}/timelaw/xddot", np.column_stack([log.xddot, u_show]), ["xddot", "U_min", "U_max"],
-               [_BLUE, _GREEN, _RED], [2.0, 1.0, 1.0])
-    else:
-        series(f"{base}/timelaw/xdot", log.xdot, ["xdot"], [_BLUE])
-        series(f"{base}/timelaw/xddot", log.xddot, ["xddot"], [_BLUE])
-        notes.append(f"scaler `{result.spec.scaler}` computes no bounds: xdot_max, U_min, U_max are not shown")
+            self.notes.append(f"U bounds are clipped to ±{lim:.3g} in the plot (they are infinite where Gamma' = 0)")
+        self.series("timelaw/xddot", np.column_stack([log.xddot, u_show]), ["xddot", "U_min", "U_max"],
+                    [_BLUE, _GREEN, _RED], [2.0, 1.0, 1.0])
 
-    # Joint torques and velocities with their bounds.
-    series(f"{base}/joints/tau/applied", log.tau, [f"tau_{j}" for j in jl], jcol, [2.0] * n)
-    series(f"{base}/joints/tau/command", log.tau_cmd, [f"tau_cmd_{j} (unsaturated)" for j in jl],
-           [tuple(int(0.55 * c + 0.45 * 255) for c in col) for col in jcol], [1.0] * n)
-    constant(f"{base}/joints/tau/bounds", np.concatenate([limits.tau_min, limits.tau_max]),
-             [f"tau_min_{j}" for j in jl] + [f"tau_max_{j}" for j in jl], [_GREY] * (2 * n))
-    series(f"{base}/joints/qdot/actual", log.qdot, [f"qdot_{j}" for j in jl], jcol, [2.0] * n)
-    constant(f"{base}/joints/qdot/bounds", np.concatenate([limits.qdot_min, limits.qdot_max]),
-             [f"qdot_min_{j}" for j in jl] + [f"qdot_max_{j}" for j in jl], [_GREY] * (2 * n))
+    def joints(self) -> None:
+        """Joint torques and velocities with their bounds."""
+        log, limits, n = self.log, self.setup.robot.limits, self.log.n
+        jl = _joint_labels(self.setup)
+        jcol = [_JOINT_COLORS[i % len(_JOINT_COLORS)] for i in range(n)]
+        self.series("joints/tau/applied", log.tau, [f"tau_{j}" for j in jl], jcol, [2.0] * n)
+        self.series("joints/tau/command", log.tau_cmd, [f"tau_cmd_{j} (unsaturated)" for j in jl],
+                    [tuple(int(0.55 * c + 0.45 * 255) for c in col) for col in jcol], [1.0] * n)
+        self.constant("joints/tau/bounds", np.concatenate([limits.tau_min, limits.tau_max]),
+                      [f"tau_min_{j}" for j in jl] + [f"tau_max_{j}" for j in jl], [_GREY] * (2 * n))
+        self.series("joints/qdot/actual", log.qdot, [f"qdot_{j}" for j in jl], jcol, [2.0] * n)
+        self.constant("joints/qdot/bounds", np.concatenate([limits.qdot_min, limits.qdot_max]),
+                      [f"qdot_min_{j}" for j in jl] + [f"qdot_max_{j}" for j in jl], [_GREY] * (2 * n))
 
-    # Tracking error and saturations.
-    series(f"{base}/error", np.linalg.norm(log.q_d - log.q, axis=1), ["||q_d - q||"], [_BLUE])
-    over = np.maximum(log.tau_cmd - limits.tau_max, limits.tau_min - log.tau_cmd)
-    tau_sat = (over > TORQUE_TOL * np.maximum(limits.tau_max, -limits.tau_min)).any(axis=1)
-    sat = np.column_stack([tau_sat, log.vel_clipped > 0, log.infeasible]).astype(float)
-    series(f"{base}/saturation", sat, ["torque saturated", "velocity clipped", "infeasible (U_max < U_min)"],
-           [_RED, _ORANGE, _PURPLE])
+    def tracking(self) -> None:
+        """The tracking error and the saturations."""
+        log, limits = self.log, self.setup.robot.limits
+        self.series("error", np.linalg.norm(log.q_d - log.q, axis=1), ["||q_d - q||"], [_BLUE])
+        over = np.maximum(log.tau_cmd - limits.tau_max, limits.tau_min - log.tau_cmd)
+        tau_sat = (over > TORQUE_TOL * np.maximum(limits.tau_max, -limits.tau_min)).any(axis=1)
+        sat = np.column_stack([tau_sat, log.vel_clipped > 0, log.infeasible]).astype(float)
+        self.series("saturation", sat, ["torque saturated", "velocity clipped", "infeasible (U_max < U_min)"],
+                    [_RED, _ORANGE, _PURPLE])
 
-    # Decimated sample indices for the 3D robot and the moving point.
-    step = max(1, int(round(1.0 / (RECORDING_FPS * log.T))))
-    idx = np.arange(0, log.length, step)
-    if idx[-1] != log.length - 1:
-        idx = np.append(idx, log.length - 1)
-    times_dec = [rr.TimeColumn(TIMELINE, duration=t[idx])]
-
-    # The path in the plane.
-    if plane is not None:
-        xs = np.linspace(setup.path.x_start, setup.path.x_end, PATH_POINTS)
-        g = np.zeros((3, setup.path.n))
-        gamma = np.empty((PATH_POINTS, setup.path.n))
-        for i, x in enumerate(xs):
-            setup.path.evaluate(float(x), g)
-            gamma[i] = g[0]
-        ref2 = plane.project(gamma)
-        act2 = plane.project(log.q)
+    def plane(self, plane: PlaneProjection) -> None:
+        """The path in the plane: the reference, the travelled path, the moving point."""
+        rec, base, idx = self.rec, self.base, self.idx
+        ref2 = plane.project(_path_points(self.setup.path))
+        act2 = plane.project(self.log.q)
         rec.log(f"{base}/plane/reference", rr.LineStrips2D([ref2], colors=[_RED], radii=[0.002],
                                                            labels=["reference Gamma(x)"]), static=True)
         rec.log(f"{base}/plane/actual", rr.LineStrips2D([act2[idx]], colors=[_BLUE], radii=[0.002],
                                                         labels=["actual q"]), static=True)
-        rec.send_columns(f"{base}/plane/robot", indexes=times_dec,
-                         columns=rr.Points2D.columns(positions=act2[idx]))
+        rec.send_columns(f"{base}/plane/robot", indexes=self.times_dec, columns=rr.Points2D.columns(positions=act2[idx]))
         rec.log(f"{base}/plane/robot", rr.Points2D.from_fields(colors=[_BLUE], radii=[0.012]), static=True)
-        notes.append(f"path in the plane: {plane.labels[0]} to the right, {plane.labels[1]} downwards "
-                     "(Rerun's 2D views point y down)")
+        self.notes.append(f"path in the plane: {plane.labels[0]} to the right, {plane.labels[1]} downwards "
+                          "(Rerun's 2D views point y down)")
 
-    # The robot in 3D: the visual model (meshes where the model names its URDF).
-    m = visual_model(setup)
-    bodies = _body_entities(m)
-    root = f"{base}/robot"
-    _log_robot_geometry(rec, root, m, bodies)
-    moving = _moving_bodies(m)
-    fixed = [b for b in range(1, m.nbody) if b not in moving]
-    pos, quat = _body_poses(m, np.asarray(log.q)[idx])
-    for b in fixed:
-        rec.log(f"{root}/{bodies[b]}", rr.Transform3D(translation=pos[0, b], quaternion=quat[0, b]), static=True)
-    for b in moving:
-        rec.send_columns(f"{root}/{bodies[b]}", indexes=times_dec,
-                         columns=rr.Transform3D.columns(translation=pos[:, b], quaternion=quat[:, b]))
+    def robot(self) -> None:
+        """The robot in 3D (meshes where the model names its URDF) and the tool's paths."""
+        rec, idx = self.rec, self.idx
+        m = visual_model(self.setup)
+        bodies = body_entities(m)
+        root = f"{self.base}/robot"
+        log_robot_geometry(rec, root, m, bodies)
+        moving = moving_bodies(m)
+        pos, quat = body_poses(m, np.asarray(self.log.q)[idx])
+        for b in range(1, m.nbody):
+            if b not in moving:
+                rec.log(f"{root}/{bodies[b]}", rr.Transform3D(translation=pos[0, b], quaternion=quat[0, b]),
+                        static=True)
+        for b in moving:
+            rec.send_columns(f"{root}/{bodies[b]}", indexes=self.times_dec,
+                             columns=rr.Transform3D.columns(translation=pos[:, b], quaternion=quat[:, b]))
+        site = tool_site(m)
+        if site is not None:
+            ref3 = site_positions(m, site, _path_points(self.setup.path))
+            act3 = site_positions(m, site, np.asarray(self.log.q)[idx])
+            rec.log(f"{root}/ee_reference", rr.LineStrips3D([ref3], colors=[_RED], radii=[0.003]), static=True)
+            rec.log(f"{root}/ee_actual", rr.LineStrips3D([act3], colors=[_BLUE], radii=[0.003]), static=True)
+            self.notes.append("3D view: the tool's reference path (red) and actual path (blue)")
 
-    # The end effector's reference path (Gamma(x) through the forward kinematics) and its actual path.
-    site = _tool_site(m)
-    if site is not None:
-        xs = np.linspace(setup.path.x_start, setup.path.x_end, PATH_POINTS)
-        gamma = np.empty((xs.size, n))
-        g = np.zeros((3, n))
-        for i, xv in enumerate(xs):
-            setup.path.evaluate(float(xv), g)
-            gamma[i] = g[0]
-        ref3 = _site_positions(m, site, gamma)
-        act3 = _site_positions(m, site, np.asarray(log.q)[idx])
-        rec.log(f"{root}/ee_reference", rr.LineStrips3D([ref3], colors=[_RED], radii=[0.003]), static=True)
-        rec.log(f"{root}/ee_actual", rr.LineStrips3D([act3], colors=[_BLUE], radii=[0.003]), static=True)
-        notes.append("3D view: the tool's reference path (red) and actual path (blue)")
-
-    rec.log(f"{base}/metrics", rr.TextDocument(_metrics_markdown(result, notes), media_type="text/markdown"),
-            static=True)
+    def metrics(self, extra: Sequence[str] = ()) -> None:
+        self.rec.log(f"{self.base}/metrics", rr.TextDocument(_metrics_markdown(self.result, [*self.notes, *extra]),
+                                                             media_type="text/markdown"), static=True)
 
 
-def _tool_site(m: mujoco.MjModel) -> int | None:
-    sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tool")
-    return None if sid < 0 else sid
-
-
-def _site_positions(m: mujoco.MjModel, site: int, q: np.ndarray) -> np.ndarray:
-    d = mujoco.MjData(m)
-    out = np.empty((q.shape[0], 3))
-    for k in range(q.shape[0]):
-        d.qpos[: q.shape[1]] = q[k]
-        mujoco.mj_kinematics(m, d)
-        out[k] = d.site_xpos[site]
-    return out
-
-
-def visual_model(setup) -> mujoco.MjModel:
-    """The model drawn in 3D: the plant's, plus the URDF's meshes for a model generated
-    from example-robot-data (they are looked up in the installed package now)."""
-    from atls.arms import URDF_TEXT, add_visual_meshes
-
-    m = setup.robot.mj_model
-    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_TEXT, i) for i in range(m.ntext)]
-    if URDF_TEXT not in names:
-        return m
-    spec = mujoco.MjSpec.from_file(str(setup.robot.model_path))
-    try:
-        add_visual_meshes(spec)
-    except (OSError, ValueError):
-        return m  # the package's meshes are not to be found: primitives only
-    return spec.compile()
+def _record_run(rec: rr.RecordingStream, result, setup, plane: PlaneProjection | None) -> None:
+    r = _RunRecorder(rec, result, setup)
+    if r.t.size == 0:
+        r.metrics(["empty log"])
+        return
+    r.timelaw()
+    r.joints()
+    r.tracking()
+    if plane is not None:
+        r.plane(plane)
+    r.robot()
+    r.metrics()
 
 
 # --- blueprint --------------------------------------------------------------------------

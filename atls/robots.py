@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-__all__ = ["Limits", "Robot", "InverseDynamics", "load_robot", "VELOCITY_LIMIT_NUMERIC", "CLOCK_SENSOR"]
+__all__ = ["Limits", "LimitsError", "Robot", "InverseDynamics", "load_robot", "VELOCITY_LIMIT_NUMERIC", "CLOCK_SENSOR"]
 
 VELOCITY_LIMIT_NUMERIC = "atls_velocity_limit"
 """Name of the MJCF ``<custom><numeric>`` holding the joint velocity bounds."""
@@ -23,6 +23,14 @@ VELOCITY_LIMIT_NUMERIC = "atls_velocity_limit"
 CLOCK_SENSOR = "atls_clock"
 """Clock sensor added to the plant model; the control callback uses it to tell
 the real state at the start of a step from the intermediate RK4 stages."""
+
+
+class LimitsError(ValueError):
+    """A limit given to :func:`load_robot` that does not fit the model; ``key`` names the argument."""
+
+    def __init__(self, key: str, message: str) -> None:
+        self.key, self.message = key, message
+        super().__init__(f"{key}: {message}")
 
 
 @dataclass(frozen=True)
@@ -218,6 +226,10 @@ def load_robot(
     if mj_model.nq != mj_model.nv or pin_model.nq != pin_model.nv:
         raise ValueError(f"{path}: only 1-DoF joints (hinge, slide) are supported")
 
+    given = {"tau_max": tau_max, "tau_min": tau_min, "qdot_max": qdot_max, "qdot_min": qdot_min}
+    for key, v in given.items():  # before anything indexes them
+        if v is not None and len(v) != len(names):
+            raise LimitsError(key, f"has {len(v)} entries, the model has {len(names)} joints")
     lo, hi = _joint_limits_from_mujoco(mj_model)
     vmax = _velocity_limits_from_mujoco(mj_model)
     tmax = np.asarray(tau_max, dtype=float) if tau_max is not None else hi

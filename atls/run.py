@@ -1,8 +1,8 @@
-"""One run of an experiment: robot, path, time-law -> scaler -> controller -> plant -> log -> metrics.
+"""One run of a prepared experiment: scaler -> controller -> plant -> log -> metrics.
 
-``run(experiment, spec)`` builds everything it needs from the (picklable)
-experiment, so runs can go to worker processes unchanged; nothing global
-survives it (the plant uninstalls the MuJoCo callback even on error).
+``run(prepared, spec)`` simulates one run and returns its log and metrics,
+writing nothing; nothing global survives it (the plant uninstalls the MuJoCo
+callback even on error), so runs can go to worker processes unchanged.
 """
 
 from __future__ import annotations
@@ -15,96 +15,70 @@ from typing import Callable
 import numpy as np
 
 from atls import scalers
-from atls.config import Experiment, RunSpec, build_path, build_timelaw
+from atls.config import RunSpec
 from atls.control import ComputedTorque, ControlCallback
+from atls.filter import IMPLEMENTATION as FILTER_CORE
 from atls.log import Log
-from atls.metrics import compute_metrics
+from atls.metrics import RunMetrics, compute_metrics
 from atls.noise import Sensor
 from atls.plant import Plant
-from atls.robots import InverseDynamics, Robot, load_robot
+from atls.prepare import Prepared
 
-__all__ = ["Setup", "RunResult", "setup", "run"]
-
-
-@dataclass
-class Setup:
-    """The objects an experiment's runs share (built once, reused across runs)."""
-
-    experiment: Experiment
-    robot: Robot
-    path: object
-    timelaw: object
-
-    @property
-    def n_samples(self) -> int:
-        return int(round(self.experiment.duration / self.experiment.sample_time)) + 1
-
-    @property
-    def substeps(self) -> int:
-        return int(round(self.experiment.sample_time / self.robot.mj_model.opt.timestep))
+__all__ = ["RunResult", "run", "run_all", "FILTER_CORE"]
 
 
 @dataclass
 class RunResult:
+    """What one run gives: its spec (options effective), the log, the metrics, and its cost."""
+
     spec: RunSpec
     log: Log
-    metrics: dict
+    metrics: RunMetrics
     wall_s: float
     realtime_factor: float
-    dropouts: int
+    filter_core: str = FILTER_CORE
 
 
-def setup(experiment: Experiment) -> Setup:
-    robot = load_robot(
-        experiment.model,
-        **{k: list(v) for k, v in experiment.limits.items()},
-        timestep=experiment.timestep,
-        integrator=experiment.integrator,
-    )
-    return Setup(experiment, robot, build_path(experiment.path, experiment.model), build_timelaw(experiment.timelaw))
-
-
-def scaler_context(s: Setup, dynamics: InverseDynamics) -> scalers.ScalerContext:
-    e = s.experiment
-    return scalers.ScalerContext(
-        robot=s.robot, dynamics=dynamics, path=s.path, timelaw=s.timelaw, limits=s.robot.limits,
-        kp=np.array(e.kp), kv=np.array(e.kv), T=e.sample_time, duration=e.duration,
-    )
-
-
-def run(experiment: Experiment, spec: RunSpec, prepared: Setup | None = None, *,
+def run(prepared: Prepared, spec: RunSpec | str, *,
         wrap: Callable[[scalers.Scaler], scalers.Scaler] | None = None) -> RunResult:
-    """Simulate one run.  ``wrap``, when given, wraps the scaler before the run
-    (``atls compare`` times each ``sample`` call this way)."""
-    s = prepared or setup(experiment)
-    e = s.experiment
-    robot = s.robot
-    # one model of the robot for the KBE and the controller (off by the mismatch factors; the plant keeps the truth)
-    dynamics = InverseDynamics(robot, spec.mass_scale, spec.friction_scale)
-    scaler = scalers.build(spec.scaler, scaler_context(s, dynamics), spec.options)
-    if wrap is not None:
-        scaler = wrap(scaler)
-    controller = ComputedTorque(dynamics, robot.limits, np.array(e.kp), np.array(e.kv),
+    """Simulate one run (``spec`` or the name of one of the experiment's runs).  ``wrap``, when
+    given, wraps the scaler for this run (``atls compare`` times each ``sample`` call this way)."""
+    e = prepared.experiment
+    if isinstance(spec, str):
+        spec = e.run(spec)
+    robot = prepared.robot
+    built = prepared.scaler(spec)
+    scaler = wrap(built.scaler) if wrap is not None else built.scaler
+    controller = ComputedTorque(built.dynamics, robot.limits, np.array(e.kp), np.array(e.kv),
                                 saturate=e.torque_saturation)
     plant = Plant(robot, saturate_velocity=e.velocity_saturation)
-    n_samples = s.n_samples
+    n_samples = prepared.n_samples
     log = Log(n_samples, robot.n, e.sample_time, plant.h)
     sensor = Sensor(robot.n, n_samples, spec.noise)
     callback = ControlCallback(
-        scaler, s.path, controller, sensor, log, e.sample_time, plant.h,
+        scaler, prepared.path, controller, sensor, log, e.sample_time, plant.h,
         robot.clock_adr, plant.actuator_joint, plant.actuator_gear,
     )
     g = np.zeros((3, robot.n))
-    s.path.evaluate(s.path.x_start, g)
+    prepared.path.evaluate(prepared.path.x_start, g)
     plant.reset(g[0])
     sensor.start(plant.data.qpos, plant.data.qvel)
     callback.reset()
     t0 = time.perf_counter()
-    plant.run(callback, n_samples, s.substeps, log._vel_clipped)
+    plant.run(callback, n_samples, prepared.substeps, log.clipped_steps)
     wall = time.perf_counter() - t0
-    metrics = compute_metrics(log, robot.limits, s.path.x_end, s.timelaw.t_end)
-    metrics["dropouts"] = sensor.dropouts
-    metrics["torque_held_samples"] = controller.held
-    metrics["velocity_clip_max"] = plant.clip_max
+    metrics = compute_metrics(log, robot.limits, prepared.path.x_end, prepared.timelaw.t_end,
+                              dropouts=sensor.dropouts, torque_held_samples=controller.held,
+                              velocity_clip_max=plant.clip_max)
     sim_time = n_samples * e.sample_time
-    return RunResult(spec, log, metrics, wall, sim_time / wall if wall > 0 else math.inf, sensor.dropouts)
+    return RunResult(spec, log, metrics, wall, sim_time / wall if wall > 0 else math.inf)
+
+
+def run_all(prepared: Prepared, *, progress: Callable[[RunSpec], None] | None = None) -> list[RunResult]:
+    """Every run of the experiment, in order (``progress`` is told of each before it starts)."""
+    out = []
+    for spec in prepared.experiment.runs:
+        if progress is not None:
+            progress(spec)
+        out.append(run(prepared, spec))
+    return out

@@ -1,48 +1,60 @@
-"""summary.json: one row per run, the documented fields first, then every other metric."""
+"""summary.json: the experiment's header, then one row per run (its spec, metrics and cost)."""
 
 from __future__ import annotations
 
 import math
+from typing import Any, Mapping
 
-__all__ = ["SUMMARY_FIELDS", "summary_row", "json_safe", "experiment_header"]
+from atls.metrics import RunMetrics
 
-SUMMARY_FIELDS = (
-    "e_max", "e_max_measured", "t_complete", "torque_saturation_s", "velocity_saturation_s",
-)
+__all__ = ["SUMMARY_FIELDS", "summary_row", "error_row", "json_safe", "experiment_header"]
+
+SUMMARY_FIELDS = ("e_max", "e_max_measured", "t_complete", "torque_saturation_s", "velocity_saturation_s")
+"""The documented figures, first in every row (the other metrics follow)."""
 
 
-def summary_row(result) -> dict:
-    """One run of summary.json: the documented fields first, then every other metric."""
-    spec, m = result.spec, result.metrics
-    row = {
-        "name": spec.name,
-        "scaler": spec.scaler,
-        "options": spec.options,
-        "noise": None if spec.noise is None else {"q_pp": spec.noise.q_pp, "qdot_pp": spec.noise.qdot_pp,
-                                                  "kind": spec.noise.kind, "seed": spec.noise.seed,
-                                                  "nan_rate": spec.noise.nan_rate},
-    }
-    for k in SUMMARY_FIELDS:
-        row[k] = m[k]
-    row["wall_s"] = result.wall_s
-    row["realtime_factor"] = result.realtime_factor
-    for k, v in m.items():
+def _spec_fields(spec) -> dict[str, Any]:
+    return {"name": spec.name, "scaler": spec.scaler, "options": dict(spec.options),
+            "noise": None if spec.noise is None else spec.noise.as_dict(),
+            "mass_scale": spec.mass_scale, "friction_scale": spec.friction_scale}
+
+
+def summary_row(result, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """One run of summary.json: its spec (options effective), the documented figures, the cost,
+    every other metric, then ``extra`` (figures a command adds, e.g. ``atls compare``'s)."""
+    metrics = result.metrics.as_dict()
+    row = _spec_fields(result.spec)
+    row.update({k: metrics[k] for k in SUMMARY_FIELDS})
+    row.update(wall_s=result.wall_s, realtime_factor=result.realtime_factor, filter_core=result.filter_core)
+    for k, v in metrics.items():
         row.setdefault(k, v)
+    row.update(extra or {})
     return row
 
 
-def json_safe(v):
+def error_row(spec, message: str) -> dict[str, Any]:
+    """A run that failed: its spec, every figure ``None``, and the error."""
+    row = _spec_fields(spec)
+    row.update(dict.fromkeys(RunMetrics.fields()))
+    row.update(wall_s=None, realtime_factor=None, error=message)
+    return row
+
+
+def json_safe(v: Any) -> Any:
+    """``v`` with non-finite floats as ``None`` (JSON has no NaN), tuples as lists."""
     if isinstance(v, float) and not math.isfinite(v):
         return None
     if isinstance(v, dict):
         return {k: json_safe(x) for k, x in v.items()}
-    if isinstance(v, list):
+    if isinstance(v, (list, tuple)):
         return [json_safe(x) for x in v]
     return v
 
 
-def experiment_header(experiment) -> dict:
-    """The fields of summary.json that describe the experiment (the runs follow)."""
+def experiment_header(experiment) -> dict[str, Any]:
+    """The fields of summary.json that describe the experiment and what produced it (runs follow)."""
+    from atls.provenance import provenance
+
     return {
         "experiment": experiment.name,
         "description": experiment.description,
@@ -50,4 +62,5 @@ def experiment_header(experiment) -> dict:
         "model": str(experiment.model),
         "duration": experiment.duration,
         "sample_time": experiment.sample_time,
+        **provenance(experiment),
     }

@@ -13,7 +13,6 @@ measures.
 from __future__ import annotations
 
 import math
-from pathlib import Path as FilePath
 
 import numpy as np
 import pinocchio as pin
@@ -64,15 +63,15 @@ def solve_ik(
 class _TaskPath(JointSpline):
     """Common part: IK along ``p(x)`` into a joint spline."""
 
-    needs_model = True
+    needs_robot = True
 
-    def __init__(self, model: str, q_start, x_end: float, frame: str, orientation: str,
+    def __init__(self, robot, q_start, x_end: float, frame: str, orientation: str,
                  samples: int) -> None:
         if orientation not in ("hold", "free"):
             raise ValueError(f"orientation must be 'hold' or 'free', got {orientation!r}")
         if samples < 8:
             raise ValueError(f"samples must be at least 8, got {samples}")
-        pm = pin.buildModelFromMJCF(str(FilePath(model)))
+        pm = getattr(robot, "pin_model", robot)  # a Robot, or a Pinocchio model
         if not pm.existFrame(frame):
             raise ValueError(f"the model has no frame {frame!r}")
         q0 = np.asarray(q_start, dtype=float)
@@ -130,13 +129,16 @@ class TaskEllipse(_TaskPath):
     """End effector on ``p(x) = p0 + a (1 - cos x) + b sin x``, ``x in [0, x_end]``
     (``p0`` the frame's position at ``q_start``), the paper's ellipse in task space."""
 
-    def __init__(self, model: str, q_start, a, b, x_end: float = 2 * math.pi, frame: str = "tool",
+    unit = "rad"
+    """x is the ellipse's angle."""
+
+    def __init__(self, robot, q_start, a, b, x_end: float = 2 * math.pi, frame: str = "tool",
                  orientation: str = "hold", samples: int = 241) -> None:
         self.a = np.asarray(a, dtype=float)
         self.b = np.asarray(b, dtype=float)
         if self.a.shape != (3,) or self.b.shape != (3,):
             raise ValueError("a and b must be 3-vectors")
-        super().__init__(model, q_start, x_end, frame, orientation, samples)
+        super().__init__(robot, q_start, x_end, frame, orientation, samples)
 
     def offset(self, x: float) -> np.ndarray:
         return self.a * (1.0 - math.cos(x)) + self.b * math.sin(x)
@@ -145,13 +147,13 @@ class TaskEllipse(_TaskPath):
 class TaskLine(_TaskPath):
     """End effector on the segment ``p(x) = p0 + displacement * x / x_end``."""
 
-    def __init__(self, model: str, q_start, displacement, x_end: float = 1.0, frame: str = "tool",
+    def __init__(self, robot, q_start, displacement, x_end: float = 1.0, frame: str = "tool",
                  orientation: str = "hold", samples: int = 101) -> None:
         self.displacement = np.asarray(displacement, dtype=float)
         if self.displacement.shape != (3,):
             raise ValueError("displacement must be a 3-vector")
         self._x_end = float(x_end)
-        super().__init__(model, q_start, x_end, frame, orientation, samples)
+        super().__init__(robot, q_start, x_end, frame, orientation, samples)
 
     def offset(self, x: float) -> np.ndarray:
         return self.displacement * (x / self._x_end)

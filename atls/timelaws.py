@@ -11,7 +11,9 @@ import bisect
 import math
 from typing import Protocol, Sequence
 
-__all__ = ["TimeLaw", "PiecewisePolynomial", "Trapezoidal", "paper_timelaw"]
+from atls.registry import Registry
+
+__all__ = ["TimeLaw", "PiecewisePolynomial", "Trapezoidal", "paper_timelaw", "KINDS"]
 
 
 class TimeLaw(Protocol):
@@ -141,3 +143,13 @@ def paper_timelaw(time_scale: float = 1.0) -> PiecewisePolynomial:
         scale=math.pi,
         time_scale=time_scale,
     )
+
+
+def _builtin_kinds(registry: Registry) -> None:
+    registry.add("piecewise_polynomial", PiecewisePolynomial)
+    registry.add("trapezoidal", Trapezoidal)
+
+
+KINDS = Registry("time-law kind", "atls.timelaws", _builtin_kinds)
+"""Time-law kinds by name: the built-ins, ``atls.timelaws`` entry points, ``module:attribute``
+references.  A kind is a class whose constructor's parameters are the ``[timelaw]`` keys."""

@@ -21,23 +21,23 @@ import time
 import numpy as np
 
 from atls import scalers
-from atls.config import REPO_ROOT, load_experiment
+from atls.config import load_experiment
 from atls.control import ComputedTorque, ControlCallback
 from atls.log import Log
 from atls.noise import NoiseSpec, Sensor
 from atls.plant import Plant
 from atls.robots import InverseDynamics
-from atls.run import scaler_context, setup
+from atls.prepare import prepare
 
 EXPERIMENTS = ["paper_cartesian", "planar_2r_spline", "ur5_ellipse", "panda_spline"]
 
 
 def time_cycles(name: str, cycles: int, scaler_name: str) -> tuple[float, float, int]:
-    e = load_experiment(REPO_ROOT / "experiments" / f"{name}.toml")
-    s = setup(e)
+    e = load_experiment(name)
+    s = prepare(e, build_scalers=False)
     robot = s.robot
     dyn = InverseDynamics(robot)
-    scaler = scalers.build(scaler_name, scaler_context(s, dyn), {})
+    scaler = scalers.build(scaler_name, s.context(dyn))
     ctl = ComputedTorque(InverseDynamics(robot), robot.limits, np.array(e.kp), np.array(e.kv))
     plant = Plant(robot)
     log = Log(cycles, robot.n, e.sample_time, plant.h)

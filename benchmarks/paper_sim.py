@@ -18,8 +18,9 @@ import time
 
 import mujoco
 
-from atls.config import DEFAULT_CONFIG, load_experiment
-from atls.run import run, setup
+from atls.config import load_experiment
+from atls.prepare import prepare
+from atls.run import run
 
 
 def bare_loop(model: mujoco.MjModel, steps: int) -> float:
@@ -40,19 +41,19 @@ def bare_batch(model: mujoco.MjModel, steps: int) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--config", default=str(DEFAULT_CONFIG))
+    ap.add_argument("--config", default="paper_cartesian", help="experiment file or built-in name")
     ap.add_argument("--run", default="filter", help="run name in the config (default: filter)")
     ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
 
     e = load_experiment(args.config)
-    s = setup(e)
+    s = prepare(e)
     spec = e.run(args.run)
     steps = s.n_samples * s.substeps
     sim_time = s.n_samples * e.sample_time
     full, loop, batch = [], [], []
     for _ in range(args.repeat):
-        full.append(run(e, spec, s).wall_s)
+        full.append(run(s, spec).wall_s)
         loop.append(bare_loop(s.robot.mj_model, steps))
         batch.append(bare_batch(s.robot.mj_model, steps))
     f, lp, b = (statistics.median(v) for v in (full, loop, batch))

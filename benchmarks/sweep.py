@@ -24,7 +24,8 @@ import time
 from pathlib import Path
 
 from atls import sweep as sw
-from atls.config import DEFAULT_CONFIG, REPO_ROOT
+from atls.data import experiment_file
+from atls.sweep.raycluster import ray_session
 
 SWEEP = """
 [sweep]
@@ -41,9 +42,8 @@ def load() -> str:
 
 
 def make_sweep(tmp: Path, seeds: int, duration: float) -> sw.Sweep:
-    text = DEFAULT_CONFIG.read_text().replace("duration = 14.0", f"duration = {duration}").replace(
-        'name = "paper_cartesian"', 'name = "bench_sweep"').replace(
-        '"../models/cartesian_planar.xml"', f'"{REPO_ROOT / "models" / "cartesian_planar.xml"}"')
+    text = experiment_file("paper_cartesian").read_text().replace("duration = 14.0", f"duration = {duration}").replace(
+        'name = "paper_cartesian"', 'name = "bench_sweep"')
     p = tmp / "bench_sweep.toml"
     p.write_text(text + SWEEP.format(seeds=seeds))
     return sw.load_sweep(p)
@@ -53,7 +53,7 @@ def measure(s: sw.Sweep, out: Path, backend: str, workers: int) -> tuple[float, 
     """(wall time of the runs, runs, Ray start time or 0)."""
     if backend == "ray":
         t0 = time.perf_counter()
-        with sw.ray_session(workers, None):
+        with ray_session(workers, None):
             start = time.perf_counter() - t0
             res = sw.run_sweep(s, out, workers=workers, backend="ray", force=True, progress=False, report=False)
         return res.wall_s, res.new_runs, start

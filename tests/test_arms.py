@@ -4,14 +4,19 @@ bound, infeasible acceleration range, an arm that cannot hold itself)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import json
 import tomllib
 
 import pytest
 
 from atls.cli import main
-from atls.config import REPO_ROOT, ConfigError, load_experiment
+from atls.config import ConfigError, load_experiment
+from atls.prepare import prepare
 from rerun.chunk import RrdReader
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
 
 EXPECTED = tomllib.loads((REPO_ROOT / "tests" / "expected.toml").read_text())
 TOL = EXPECTED["tolerances"]
@@ -95,11 +100,11 @@ def test_infeasible_acceleration_range_is_reported(tmp_path):
 
 def test_arm_that_cannot_hold_itself_is_a_config_error(tmp_path):
     text = (REPO_ROOT / "experiments" / "planar_2r_spline.toml").read_text()
-    text = text.replace('model = "../models/planar_2r.xml"', f'model = "{REPO_ROOT / "models" / "planar_2r.xml"}"\ntau_max = [30.0, 25.0]')
+    text = text.replace('model = "planar_2r"', 'model = "planar_2r"\ntau_max = [30.0, 25.0]')
     p = tmp_path / "weak.toml"
     p.write_text(text)
     with pytest.raises(ConfigError) as info:
-        load_experiment(p)
+        prepare(load_experiment(p))
     assert info.value.key == "robot.tau_max"
     assert "cannot hold itself" in info.value.message and "q1" in info.value.message
 
@@ -112,13 +117,13 @@ def test_model_without_limits_needs_them_in_the_config(tmp_path):
     xml = re.sub(r'forcerange="[^"]*"', "", xml)
     (tmp_path / "nolimits.xml").write_text(xml)
     text = (REPO_ROOT / "experiments" / "planar_2r_spline.toml").read_text()
-    text = text.replace('model = "../models/planar_2r.xml"', 'model = "nolimits.xml"')
+    text = text.replace('model = "planar_2r"', 'model = "nolimits.xml"')
     p = tmp_path / "nolimits.toml"
     p.write_text(text)
     with pytest.raises(ConfigError) as info:
-        load_experiment(p)
+        prepare(load_experiment(p))
     assert info.value.key in ("robot.tau_max", "robot.qdot_max")
     assert "set them in [robot]" in info.value.message
     p.write_text(text.replace('model = "nolimits.xml"',
                               'model = "nolimits.xml"\ntau_max = [80.0, 25.0]\nqdot_max = [2.0, 2.5]'))
-    assert load_experiment(p).limits["tau_max"] == (80.0, 25.0)
+    assert prepare(load_experiment(p)).robot.limits.tau_max.tolist() == [80.0, 25.0]

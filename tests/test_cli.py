@@ -2,20 +2,23 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import json
 
 import pytest
 
 from atls.cli import main
-from atls.config import REPO_ROOT
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
 
 PAPER_TEXT = (REPO_ROOT / "experiments" / "paper_cartesian.toml").read_text()
 
 
 def short_config(tmp_path, duration=0.5, name="short"):
     text = PAPER_TEXT.replace("duration = 14.0", f"duration = {duration}").replace(
-        'name = "paper_cartesian"', f'name = "{name}"').replace(
-        '"../models/cartesian_planar.xml"', '"cartesian_planar.xml"')
+        'name = "paper_cartesian"', f'name = "{name}"')
     p = tmp_path / f"{name}.toml"
     p.write_text(text)
     return p
@@ -89,7 +92,7 @@ def test_demo_prints_a_step_response(capsys):
 
 def test_demo_bad_argument(capsys):
     assert main(["demo", "--T", "-1"]) == 2
-    assert "T must be" in capsys.readouterr().err
+    assert "--T: must be" in capsys.readouterr().err
 
 
 def test_out_that_is_a_file_is_a_clear_error(tmp_path, capsys):

@@ -7,6 +7,8 @@ fast' experiments are every ``experiments/*too_fast*.toml`` present.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import contextlib
 import dataclasses
 import io
@@ -17,8 +19,11 @@ import pytest
 from rerun.chunk import RrdReader
 
 from atls.cli import main
-from atls.compare import DEFAULT_SCALERS, compare_experiment
-from atls.config import REPO_ROOT, load_experiment
+from atls.compare import DEFAULT_SCALERS, compare
+from atls.config import KindSpec, load_experiment
+from atls.prepare import prepare
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
 
 EXPERIMENTS = REPO_ROOT / "experiments"
 TOO_FAST = sorted(p.stem for p in EXPERIMENTS.glob("*too_fast*.toml"))
@@ -146,10 +151,8 @@ def test_delay_of_path_velocity_scaling_is_never_recovered(tmp_path):
     both lose the same time at x = pi; the filter makes it up, path-velocity scaling keeps it all."""
     e = load_experiment(EXPERIMENTS / "paper_cartesian.toml")
     e = dataclasses.replace(e, name="smooth", duration=9.0,
-                            timelaw={"kind": "trapezoidal", "end": 2 * math.pi, "velocity": 1.0, "accel": 0.5})
-    with contextlib.redirect_stdout(io.StringIO()):
-        summary = compare_experiment(e, ["atls", "dahl_nielsen"], tmp_path, False, figures=False, recording=False)
-    runs = _runs(summary)
+                            timelaw=KindSpec("trapezoidal", {"end": 2 * math.pi, "velocity": 1.0, "accel": 0.5}))
+    runs = _runs({"runs": compare(prepare(e), ["atls", "dahl_nielsen"]).rows()})
     atls, dn = runs["atls"], runs["dahl_nielsen"]
     assert dn["lag_max"] > 0.15 and atls["lag_max"] == pytest.approx(dn["lag_max"], rel=0.05)
     assert dn["lag_at_r_end"] >= 0.99 * dn["lag_max"] and dn["delay"] >= 0.95 * dn["lag_max"]
@@ -164,7 +167,6 @@ def test_delay_of_path_velocity_scaling_is_never_recovered(tmp_path):
 def _short_config(tmp_path):
     text = (EXPERIMENTS / "paper_cartesian.toml").read_text()
     text = text.replace("duration = 14.0", "duration = 0.05").replace('name = "paper_cartesian"', 'name = "short"')
-    text = text.replace('"../models/cartesian_planar.xml"', f'"{REPO_ROOT / "models" / "cartesian_planar.xml"}"')
     p = tmp_path / "short.toml"
     p.write_text(text)
     return p
@@ -198,10 +200,8 @@ def test_refuses_to_overwrite_unless_forced(tmp_path, capsys):
     assert json.loads(summary.read_text())["experiment"] == "short"
 
 
-def test_a_failing_scaler_is_reported_and_exits_1(tmp_path, capsys, monkeypatch):
+def test_a_failing_scaler_is_reported_and_exits_3(tmp_path, capsys):
     from atls import scalers
-
-    scalers.names()
 
     class Boom(RuntimeError):
         pass
@@ -209,12 +209,14 @@ def test_a_failing_scaler_is_reported_and_exits_1(tmp_path, capsys, monkeypatch)
     def factory(context, options):
         raise Boom("cannot build")
 
-    monkeypatch.setitem(scalers._REGISTRY, "test_boom", factory)
-    monkeypatch.setitem(scalers._OPTIONS, "test_boom", {})
+    scalers.register("test_boom")(factory)
     cfg = _short_config(tmp_path)
-    rc = main(["compare", str(cfg), "--scalers", "atls,test_boom", "--out", str(tmp_path / "runs"),
-               "--no-recording", "--no-figures"])
-    assert rc == 1
+    try:
+        rc = main(["compare", str(cfg), "--scalers", "atls,test_boom", "--out", str(tmp_path / "runs"),
+                   "--no-recording", "--no-figures"])
+    finally:
+        scalers.REGISTRY.discard("test_boom")
+    assert rc == 3  # some runs failed; the others' outputs are written
     summary = json.loads((tmp_path / "runs" / "short" / "compare" / "summary.json").read_text())
     runs = _runs(summary)
     assert "error" not in runs["atls"] and "Boom: cannot build" in runs["test_boom"]["error"]

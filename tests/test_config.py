@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import re
 import subprocess
 import sys
@@ -10,7 +12,10 @@ import tomllib
 import pytest
 
 from atls.cli import main
-from atls.config import REPO_ROOT, ConfigError, load_experiment
+from atls.config import ConfigError, load_experiment
+from atls.prepare import prepare
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
 
 PAPER = REPO_ROOT / "experiments" / "paper_cartesian.toml"
 TEXT = PAPER.read_text()
@@ -18,7 +23,7 @@ TEXT = PAPER.read_text()
 
 def write(tmp_path, text: str, name: str = "bad.toml"):
     p = tmp_path / name
-    p.write_text(text.replace('"../models/cartesian_planar.xml"', '"cartesian_planar.xml"'))
+    p.write_text(text)
     return p
 
 
@@ -46,7 +51,7 @@ CASES = [
     ("string for a number", lambda t: t.replace("x_start = 0.0", 'x_start = "zero"'), "path.x_start"),
     ("time-law going back", lambda t: t.replace("[0.3333333333333333, 0.3333333333333333]", "[0.3333333333333333, -0.3333333333333333]"), "timelaw"),
     ("far too long", lambda t: t.replace("duration = 14.0", "duration = 1e12"), "experiment.duration"),
-    ("model missing", lambda t: t.replace('"../models/cartesian_planar.xml"', '"nowhere.xml"'), "robot.model"),
+    ("model missing", lambda t: t.replace('"cartesian_planar"', '"nowhere.xml"'), "robot.model"),
     ("unknown scaler", lambda t: t.replace('scaler = "atls"', 'scaler = "magic"', 1), "run[1].scaler"),
     ("unknown scaler option", lambda t: t.replace('scaler = "atls"\n', 'scaler = "atls"\noptions = { speed = 2.0 }\n', 1), "run[1].options.speed"),
     ("bad noise kind", lambda t: t.replace('kind = "uniform", q_pp', 'kind = "pink", q_pp', 1), "run[2].noise.kind"),
@@ -59,6 +64,18 @@ CASES = [
     ("duplicate run", lambda t: t.replace('name = "filter_noise"', 'name = "filter"'), "run[2].name"),
     ("no runs", lambda t: t.split("[[run]]")[0], "run"),
     ("not toml", lambda t: t + "\n[[[", ""),
+    ("limit list too short", lambda t: t.replace("tau_max = [15.0, 15.0]", "tau_max = [15.0]"), "robot.tau_max"),
+    ("velocity list too long", lambda t: t.replace("qdot_max = [0.65, 0.65]", "qdot_max = [0.65, 0.65, 1.0]"),
+     "robot.qdot_max"),
+    ("name with NUL", lambda t: t.replace('name = "paper_cartesian"', 'name = "paper\\u0000x"'), "experiment.name"),
+    ("name of dots", lambda t: t.replace('name = "paper_cartesian"', 'name = "..."'), "experiment.name"),
+    ("name tilde", lambda t: t.replace('name = "paper_cartesian"', 'name = "~"'), "experiment.name"),
+    ("name trailing space", lambda t: t.replace('name = "paper_cartesian"', 'name = ".. "'), "experiment.name"),
+    ("name with a slash look-alike", lambda t: t.replace('name = "paper_cartesian"', 'name = "a\u2215b"'),
+     "experiment.name"),
+    ("run name with a slash", lambda t: t.replace('name = "filter_noise"', 'name = "filter/noise"'), "run[2].name"),
+    ("option out of range", lambda t: t.replace('scaler = "atls"\n', 'scaler = "atls"\noptions = { torque_margin = 1.5 }\n', 1),
+     "run[1].options.torque_margin"),
 ]
 
 
@@ -66,7 +83,7 @@ CASES = [
 def test_invalid_config_names_file_and_key(tmp_path, capsys, desc, transform, key):
     p = write(tmp_path, transform(TEXT))
     with pytest.raises(ConfigError) as info:
-        load_experiment(p)
+        prepare(load_experiment(p))  # the text's checks, then those that need the model
     assert info.value.file == str(p)
     assert info.value.key == key, str(info.value)
     rc = main(["run", str(p), "--out", str(tmp_path / "out")])

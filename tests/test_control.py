@@ -11,6 +11,8 @@ and produce the very same log.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import dataclasses
 
 import mujoco
@@ -18,18 +20,21 @@ import numpy as np
 import pytest
 
 import atls.plant
-from atls.config import DEFAULT_CONFIG, load_experiment
+from atls.config import KindSpec, load_experiment
 from atls.control import ComputedTorque
 from atls.paths import Ellipse, joint_reference
 from atls.robots import InverseDynamics, load_robot
+from atls.prepare import prepare
 from atls.run import run
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
 
 DURATION = 0.3
 
 
 @pytest.fixture(scope="module")
 def experiment():
-    return load_experiment(DEFAULT_CONFIG)
+    return load_experiment("paper_cartesian")
 
 
 class _CountingScaler:
@@ -101,19 +106,20 @@ def _runs(experiment, name, monkeypatch, **changes):
     """The same run twice: through Plant.run, and with the callback installed permanently."""
     e = dataclasses.replace(experiment, duration=DURATION, **changes)
     spec = e.run(name)
-    ref = run(e, spec)
+    ref = run(prepare(e), spec)
     assert mujoco.get_mjcb_control() is None
     rec = _Recorder()
     with monkeypatch.context() as mp:
         mp.setattr(atls.plant.Plant, "run", lambda self, *a: rec(self, *a))
-        perm = run(e, spec)
+        perm = run(prepare(e), spec)
     assert mujoco.get_mjcb_control() is None
     return e, ref, perm, rec
 
 
 def _fast_no_filter(experiment):
     # the nominal law 10x faster: torque and velocity saturate within the short run
-    return {"timelaw": {**experiment.timelaw, "time_scale": 0.1}}
+    tl = experiment.timelaw
+    return {"timelaw": KindSpec(tl.kind, {**tl.params, "time_scale": 0.1})}
 
 
 CASES = [
@@ -157,22 +163,19 @@ def test_permanent_callback_equals_plant_run(experiment, monkeypatch, integrator
     # (c) the same log as Plant.run's
     worst = 0.0
     assert ref.log.length == perm.log.length
-    np.testing.assert_allclose(perm.log.scalars, ref.log.scalars, rtol=0, atol=1e-12, equal_nan=True)
-    worst = max(worst, np.nanmax(np.abs(perm.log.scalars - ref.log.scalars)))
-    for k in ref.log.vectors:
-        np.testing.assert_allclose(perm.log.vectors[k], ref.log.vectors[k], rtol=0, atol=1e-12, err_msg=k)
-        worst = max(worst, np.abs(perm.log.vectors[k] - ref.log.vectors[k]).max())
+    np.testing.assert_allclose(perm.log.table, ref.log.table, rtol=0, atol=1e-12, equal_nan=True)
+    worst = max(worst, np.nanmax(np.abs(perm.log.table - ref.log.table)))
     np.testing.assert_array_equal(perm.log.vel_clipped, ref.log.vel_clipped)
     np.testing.assert_array_equal(perm.log.infeasible, ref.log.infeasible)
     for key in ("e_max", "torque_saturation_s", "velocity_saturation_s"):
-        assert perm.metrics[key] == pytest.approx(ref.metrics[key], rel=1e-12, abs=1e-15)
+        assert getattr(perm.metrics, key) == pytest.approx(getattr(ref.metrics, key), rel=1e-12, abs=1e-15)
     print(f"\n{integrator}/{name}: permanent vs per-period install, largest log difference {worst:.3e}; "
-          f"e_max {ref.metrics['e_max']:.4e}, torque sat {ref.metrics['torque_saturation_s']:.3f} s, "
-          f"velocity sat {ref.metrics['velocity_saturation_s']:.4f} s")
+          f"e_max {ref.metrics.e_max:.4e}, torque sat {ref.metrics.torque_saturation_s:.3f} s, "
+          f"velocity sat {ref.metrics.velocity_saturation_s:.4f} s")
     if extra == "fast":
         # the case exercises both saturations
-        assert ref.metrics["torque_saturation_s"] > 0
-        assert ref.metrics["velocity_saturation_s"] > 0
+        assert ref.metrics.torque_saturation_s > 0
+        assert ref.metrics.velocity_saturation_s > 0
         assert np.any(np.abs(ref.log.tau_cmd) > 15.0)
 
 
@@ -187,7 +190,7 @@ def test_plant_run_calls_the_callback_once_per_period_under_rk4(experiment, monk
         seen["n"] = n_samples
 
     monkeypatch.setattr(atls.plant.Plant, "run", spy)
-    res = run(e, e.run("filter"))
+    res = run(prepare(e), e.run("filter"))
     # installed for the first of the period's ten RK4 steps: 4 calls, one of them a sample
     assert seen["cb"].calls == 4 * seen["n"]
     assert seen["cb"].k == seen["n"] == res.log.length
@@ -214,7 +217,7 @@ def test_samples_are_taken_at_exactly_k_T(experiment, monkeypatch):
 
         monkeypatch.setattr(atls.plant.Plant, "run", spy)
         e = dataclasses.replace(experiment, duration=2.5, timestep=h)
-        res = run(e, e.run("no_filter"))
+        res = run(prepare(e), e.run("no_filter"))
         k = np.arange(res.log.length)
         t_scaler = np.array([s[1] for s in seen["scaler"].samples])
         print(f"\nh = {h}: largest |t_scaler - k T| = {np.abs(t_scaler - k * e.sample_time).max():.2e} s, "
@@ -234,7 +237,7 @@ def test_samples_are_taken_at_exactly_k_T(experiment, monkeypatch):
 
 @pytest.fixture(scope="module")
 def robot():
-    return load_robot(DEFAULT_CONFIG.parent.parent / "models" / "cartesian_planar.xml")
+    return load_robot(REPO_ROOT / "models" / "cartesian_planar.xml")
 
 
 def _ref(path, rng):
@@ -309,7 +312,7 @@ def test_applied_torque_equals_saturated_command(robot):
 
 def test_callback_maps_torques_through_gears_and_actuator_order(experiment, tmp_path, monkeypatch):
     """Motors declared in reverse order with gear 2: ctrl[a] = tau[j] / gear, applied torque = tau."""
-    text = (DEFAULT_CONFIG.parent.parent / "models" / "cartesian_planar.xml").read_text()
+    text = (REPO_ROOT / "models" / "cartesian_planar.xml").read_text()
     old = ('<motor name="tau1" joint="q1" ctrlrange="-15 15" forcerange="-15 15"/>\n'
            '    <motor name="tau2" joint="q2" ctrlrange="-15 15" forcerange="-15 15"/>')
     assert old in text
@@ -317,11 +320,11 @@ def test_callback_maps_torques_through_gears_and_actuator_order(experiment, tmp_
            '    <motor name="tau1" joint="q1" gear="2" ctrlrange="-7.5 7.5"/>')
     p = tmp_path / "geared.xml"
     p.write_text(text.replace(old, new))
-    e = dataclasses.replace(experiment, model=p, limits={"tau_max": (15.0, 15.0)},
+    e = dataclasses.replace(experiment, model=str(p), limits={"tau_max": (15.0, 15.0)},
                             **_fast_no_filter(experiment))
     rec = _Recorder()
     monkeypatch.setattr(atls.plant.Plant, "run", lambda self, *a: rec(self, *a))
-    res = run(dataclasses.replace(e, duration=DURATION), e.run("no_filter"))
+    res = run(prepare(dataclasses.replace(e, duration=DURATION)), e.run("no_filter"))
     n, s = rec.n_samples, rec.substeps
     tau = res.log.tau
     assert np.any(np.abs(tau) == 15.0)  # saturated samples included

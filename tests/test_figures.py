@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import dataclasses
 import os
 
@@ -9,16 +11,19 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from atls.config import DEFAULT_CONFIG, load_experiment
+from atls.config import load_experiment
 from atls.figures import FIGURE_FILES, paper_figures, select_runs
-from atls.run import run, setup
+from atls.prepare import prepare
+from atls.run import run
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
 def experiment():
-    e = dataclasses.replace(load_experiment(DEFAULT_CONFIG), duration=1.0)
-    s = setup(e)
-    return e, s, {spec.name: run(e, spec, s) for spec in e.runs}
+    e = dataclasses.replace(load_experiment("paper_cartesian"), duration=1.0)
+    s = prepare(e)
+    return e, s, {spec.name: run(s, spec) for spec in e.runs}
 
 
 def _check_png(path):
@@ -72,15 +77,14 @@ def test_infinite_bounds_are_drawn(experiment, tmp_path):
     _, s, runs = experiment
     f = runs["filter"]
     log = f.log
-    saved = log.scalars.copy()
+    saved = log.table.copy()
     try:
-        from atls.log import SCALAR_COLUMNS
-        log.scalars[100:200, SCALAR_COLUMNS.index("u_max")] = np.inf
-        log.scalars[100:200, SCALAR_COLUMNS.index("u_min")] = -np.inf
-        log.scalars[300:310, SCALAR_COLUMNS.index("v_max")] = np.inf
+        log.table[100:200, log.column("u_max")] = np.inf
+        log.table[100:200, log.column("u_min")] = -np.inf
+        log.table[300:310, log.column("v_max")] = np.inf
         written = paper_figures(tmp_path, [f], s)
     finally:
-        log.scalars[:] = saved
+        log.table[:] = saved
     assert len(written) == 2
     for p in written:
         _check_png(p)

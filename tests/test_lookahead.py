@@ -12,6 +12,8 @@ and its torque margin shows on the paper's noise case.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import dataclasses
 import io
 import json
@@ -22,7 +24,7 @@ import pytest
 
 from atls import scalers
 from atls.cli import run_experiment
-from atls.config import REPO_ROOT, RunSpec, load_experiment
+from atls.config import RunSpec, load_experiment
 from atls.lookahead import (
     DEFAULT_GRID,
     DEFAULT_MARGIN,
@@ -32,7 +34,9 @@ from atls.lookahead import (
     path_dynamics,
 )
 from atls.robots import InverseDynamics, Limits
-from atls.run import scaler_context, setup
+from atls.prepare import prepare
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
 
 EXPERIMENTS = REPO_ROOT / "experiments"
 TOO_FAST = sorted(p for p in EXPERIMENTS.glob("*too_fast*.toml"))
@@ -53,7 +57,7 @@ TORQUE_TOL = 1e-9
 
 def _prepared(cfg):
     e = load_experiment(cfg)
-    s = setup(e)
+    s = prepare(e)
     return e, s, InverseDynamics(s.robot)
 
 
@@ -268,18 +272,17 @@ def test_bad_arguments(paper):
 
 def test_scaler_registered_with_options(tmp_path, paper):
     assert "atls_lookahead" in scalers.names()
-    assert scalers.options_of("atls_lookahead") == {
+    assert {o.name: o.kind for o in scalers.options_of("atls_lookahead")} == {
         "torque_margin": float, "lookahead_margin": float, "lookahead_grid": int, "stop_at_end": bool}
     text = (EXPERIMENTS / "paper_cartesian.toml").read_text()
-    text = text.replace('model = "../models/', f'model = "{REPO_ROOT}/models/')
     text += ('\n[[run]]\nname = "la"\nscaler = "atls_lookahead"\n'
              'options = { lookahead_margin = 0.2, lookahead_grid = 500, stop_at_end = false }\n')
     cfg = tmp_path / "la.toml"
     cfg.write_text(text)
-    assert load_experiment(cfg).run("la").options == {
-        "lookahead_margin": 0.2, "lookahead_grid": 500, "stop_at_end": False}
+    assert load_experiment(cfg).run("la").options == {  # the effective options: defaults filled in
+        "torque_margin": 0.0, "lookahead_margin": 0.2, "lookahead_grid": 500, "stop_at_end": False}
     e, s, dyn = paper
-    ctx = scaler_context(s, dyn)
+    ctx = s.context(dyn)
     for bad in ({"lookahead_margin": 1.0}, {"lookahead_margin": -0.1}, {"lookahead_grid": 0},
                 {"stop_at_end": 1}):
         with pytest.raises(ValueError):
@@ -295,7 +298,7 @@ def test_scaler_registered_with_options(tmp_path, paper):
 def test_precompute_time(too_fast):
     """The controllable velocity is computed once per run, before it: its time."""
     e, s, dyn = too_fast
-    sc = scalers.build("atls_lookahead", scaler_context(s, dyn))
+    sc = scalers.build("atls_lookahead", s.context(dyn))
     print(f"{e.name}: controllable velocity on {DEFAULT_GRID} segments in {sc.precompute_s * 1e3:.0f} ms")
     assert sc.precompute_s < 5.0
 
@@ -304,7 +307,7 @@ def test_scaler_reset_and_bound_logged(paper):
     """The scaler restarts at the path's start; it logs ``min(KBE's xdot^+, v_c(x))``
     and hands the filter no more than that."""
     e, s, dyn = paper
-    sc = scalers.build("atls_lookahead", scaler_context(s, dyn))
+    sc = scalers.build("atls_lookahead", s.context(dyn))
     g = np.zeros((3, 2))
     for k in range(3000):
         x, xdot = sc.filter.state
@@ -321,7 +324,7 @@ def test_scaler_reset_and_bound_logged(paper):
 
 def _summary(experiment, runs, out) -> dict[str, dict]:
     e = dataclasses.replace(experiment, runs=tuple(runs))
-    run_experiment(e, out, True, figures=False, recording=False, stream=io.StringIO())
+    run_experiment(prepare(e), out, True, figures=False, recording=False, stream=io.StringIO())
     summary = json.loads((out / e.name / "summary.json").read_text())
     return {r["name"]: r for r in summary["runs"]}
 
@@ -342,7 +345,7 @@ def too_fast_runs(request, tmp_path_factory):
     if have_toppra:
         runs.append(_plain(e, "toppra"))
     rows = _summary(e, runs, tmp_path_factory.mktemp("too_fast"))
-    s = setup(e)
+    s = prepare(e)
     if have_toppra:
         t_opt = rows["toppra"]["t_complete"]
     else:  # the offline optimum by the look-ahead's own forward pass (margin 0, fine grid)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from atls.log import SCALAR_COLUMNS, Log
+from atls.log import Log
 from atls.metrics import COMPLETION_TOL, compute_metrics
 from atls.robots import Limits
 
@@ -54,46 +54,44 @@ def _log(**override) -> Log:
             rows[k] = v
         else:
             vectors[k] = np.asarray(v, dtype=float)
-    for name, values in rows.items():
-        log.scalars[:5, SCALAR_COLUMNS.index(name)] = values
-    for name, values in vectors.items():
-        log.vectors[name][:5] = values
-    log._vel_clipped[:5] = [0, 3, 0, 10, 0]
-    log._vel_clipped[5] = 99  # beyond length: ignored
-    log._infeasible[2] = True
+    for name, values in {**rows, **vectors}.items():
+        log.table[:5, log.column(name)] = values
+    log.clipped_steps[:5] = [0, 3, 0, 10, 0]
+    log.clipped_steps[5] = 99  # beyond length: ignored
+    log.table[:5, log.column("infeasible")] = [0.0, 0.0, 1.0, 0.0, 0.0]
     log.length = 5
     return log
 
 
 def test_known_figures():
     m = compute_metrics(_log(), LIMITS, x_end=3.0, r_t_end=1e-3)
-    assert m["samples"] == 5
-    assert m["e_max"] == pytest.approx(0.5, rel=1e-15)  # row 1: ||(0.3, 0.4)||
-    assert m["e_max_measured"] == pytest.approx(1.0, rel=1e-15)  # row 4: ||(0.6, 0.8)|| against q_meas
-    assert m["t_complete"] == 3e-3  # first x within COMPLETION_TOL of x_end (row 2 is 2 tol short)
-    assert m["delay"] == pytest.approx(2e-3)
+    assert m.samples == 5
+    assert m.e_max == pytest.approx(0.5, rel=1e-15)  # row 1: ||(0.3, 0.4)||
+    assert m.e_max_measured == pytest.approx(1.0, rel=1e-15)  # row 4: ||(0.6, 0.8)|| against q_meas
+    assert m.t_complete == 3e-3  # first x within COMPLETION_TOL of x_end (row 2 is 2 tol short)
+    assert m.delay == pytest.approx(2e-3)
     # rows 3 and 4 beyond a torque bound; row 1 at it and row 2 beyond it by 1e-12 do not count
-    assert m["torque_saturation_s"] == pytest.approx(2 * T)
-    assert m["torque_excess"] == pytest.approx(2.0)  # row 4: -12 against -10
-    assert m["applied_torque_excess"] == pytest.approx(0.5)  # row 0: 15.5 applied
-    assert m["velocity_saturation_s"] == pytest.approx(13 * H)
-    assert m["velocity_ref_excess"] == pytest.approx(0.05)
-    assert m["accel_bound_violation"] == pytest.approx(0.5)  # row 1: 2.0 against 1.5; row 2 infeasible
-    assert m["velocity_bound_excess"] == pytest.approx(0.2)  # row 3: 1.2 against 1.0
-    assert m["velocity_bound_excess_rel"] == pytest.approx(0.2)
-    assert m["infeasible_s"] == pytest.approx(T)
-    assert m["first_infeasible_t"] == 2e-3
-    assert m["finite"] is True
-    assert m["infeasible_fallback"] == "midpoint"
-    assert m["longest_infeasible_s"] == pytest.approx(T)
-    for k, v in m.items():
+    assert m.torque_saturation_s == pytest.approx(2 * T)
+    assert m.torque_excess == pytest.approx(2.0)  # row 4: -12 against -10
+    assert m.applied_torque_excess == pytest.approx(0.5)  # row 0: 15.5 applied
+    assert m.velocity_saturation_s == pytest.approx(13 * H)
+    assert m.velocity_ref_excess == pytest.approx(0.05)
+    assert m.accel_bound_violation == pytest.approx(0.5)  # row 1: 2.0 against 1.5; row 2 infeasible
+    assert m.velocity_bound_excess == pytest.approx(0.2)  # row 3: 1.2 against 1.0
+    assert m.velocity_bound_excess_rel == pytest.approx(0.2)
+    assert m.infeasible_s == pytest.approx(T)
+    assert m.first_infeasible_t == 2e-3
+    assert m.finite is True
+    assert m.infeasible_fallback == "midpoint"
+    assert m.longest_infeasible_s == pytest.approx(T)
+    for k, v in m.as_dict().items():
         assert v is None or isinstance(v, (bool, int, float, str)), k
 
 
 def test_not_completed():
     m = compute_metrics(_log(x=[0.0, 1.0, 2.0, 2.5, 3.0 - 2 * COMPLETION_TOL]), LIMITS, x_end=3.0, r_t_end=1e-3)
-    assert m["t_complete"] is None
-    assert m["delay"] is None
+    assert m.t_complete is None
+    assert m.delay is None
 
 
 def test_within_bounds_gives_zeros():
@@ -101,34 +99,34 @@ def test_within_bounds_gives_zeros():
         tau_cmd=np.zeros((5, 2)), tau=np.zeros((5, 2)), qdot_d=np.zeros((5, 2)),
         xddot=[0.0] * 5, xdot=[0.0] * 5,
     )
-    log._vel_clipped[:] = 0
-    log._infeasible[:] = False
+    log.clipped_steps[:] = 0
+    log.table[:, log.column("infeasible")] = 0.0
     m = compute_metrics(log, LIMITS, x_end=3.0, r_t_end=0.0)
     for k in ("torque_saturation_s", "torque_excess", "applied_torque_excess", "velocity_saturation_s",
               "velocity_ref_excess", "accel_bound_violation", "velocity_bound_excess", "infeasible_s"):
-        assert m[k] == 0.0, k
-    assert m["first_infeasible_t"] is None
+        assert getattr(m, k) == 0.0, k
+    assert m.first_infeasible_t is None
 
 
 def test_scaler_without_bounds():
     """The no-filter scaler logs NaN bounds: the bound figures are 0, not NaN."""
     log = _log(u_min=[NAN] * 5, u_max=[NAN] * 5, v_min=[NAN] * 5, v_max=[NAN] * 5)
-    log._infeasible[:] = False
+    log.table[:, log.column("infeasible")] = 0.0
     m = compute_metrics(log, LIMITS, x_end=3.0, r_t_end=1e-3)
-    assert m["accel_bound_violation"] == 0.0
-    assert m["velocity_bound_excess"] == 0.0
-    assert m["velocity_bound_excess_rel"] == 0.0
-    assert m["finite"] is True
-    assert m["e_max"] == pytest.approx(0.5)
+    assert m.accel_bound_violation == 0.0
+    assert m.velocity_bound_excess == 0.0
+    assert m.velocity_bound_excess_rel == 0.0
+    assert m.finite is True
+    assert m.e_max == pytest.approx(0.5)
 
 
 def test_non_finite_signals_flagged():
     q = np.zeros((5, 2))
     q[3, 1] = NAN
     m = compute_metrics(_log(q=q), LIMITS, x_end=3.0, r_t_end=1e-3)
-    assert m["finite"] is False
+    assert m.finite is False
     m = compute_metrics(_log(xdot=[0.0, INF, 0.0, 0.0, 0.0]), LIMITS, x_end=3.0, r_t_end=1e-3)
-    assert m["finite"] is False
+    assert m.finite is False
 
 
 def test_log_attributes_cut_to_length():

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import dataclasses
 
 import mujoco
@@ -9,18 +11,21 @@ import numpy as np
 import pytest
 
 from atls import scalers
-from atls.config import DEFAULT_CONFIG, RunSpec, load_experiment
+from atls.config import KindSpec, RunSpec, load_experiment
 from atls.plant import Plant, actuator_map
 from atls.robots import load_robot
+from atls.prepare import prepare
 from atls.run import run
 
-MODEL = DEFAULT_CONFIG.parent.parent / "models" / "cartesian_planar.xml"
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+MODEL = REPO_ROOT / "models" / "cartesian_planar.xml"
 QDOT_MAX = np.array([0.1, 0.2])
 
 
 @pytest.fixture(scope="module")
 def experiment():
-    return load_experiment(DEFAULT_CONFIG)
+    return load_experiment("paper_cartesian")
 
 
 class ConstantTorque:
@@ -97,13 +102,14 @@ def test_clipped_counts_per_period():
 
 
 def test_run_counts_velocity_saturation(experiment):
-    e = dataclasses.replace(experiment, duration=0.3, timelaw={**experiment.timelaw, "time_scale": 0.1})
-    res = run(e, e.run("no_filter"))
+    tl = experiment.timelaw
+    e = dataclasses.replace(experiment, duration=0.3, timelaw=KindSpec(tl.kind, {**tl.params, "time_scale": 0.1}))
+    res = run(prepare(e), e.run("no_filter"))
     assert res.log.vel_clipped.sum() > 0
-    assert res.metrics["velocity_saturation_s"] == pytest.approx(res.log.vel_clipped.sum() * 1e-4)
+    assert res.metrics.velocity_saturation_s == pytest.approx(res.log.vel_clipped.sum() * 1e-4)
     assert np.all(np.abs(res.log.qdot) <= 0.65)
-    off = run(dataclasses.replace(e, velocity_saturation=False), e.run("no_filter"))
-    assert off.metrics["velocity_saturation_s"] == 0.0
+    off = run(prepare(dataclasses.replace(e, velocity_saturation=False)), e.run("no_filter"))
+    assert off.metrics.velocity_saturation_s == 0.0
     assert np.abs(off.log.qdot).max() > 0.65
 
 
@@ -122,18 +128,18 @@ def _compare_timesteps(experiment, name, duration=3.0, steps=(1e-4, 5e-5)):
     out = {}
     for h in steps:
         e = dataclasses.replace(experiment, duration=duration, timestep=h)
-        out[h] = run(e, e.run(name))
+        out[h] = run(prepare(e), e.run(name))
     a, b = (out[h] for h in steps)
     assert a.log.length == b.log.length == round(duration / 1e-3) + 1
     diff = {
-        "e_max": abs(a.metrics["e_max"] - b.metrics["e_max"]),
+        "e_max": abs(a.metrics.e_max - b.metrics.e_max),
         "q": np.abs(a.log.q - b.log.q).max(),
         "qdot": np.abs(a.log.qdot - b.log.qdot).max(),
         "x": np.abs(a.log.x - b.log.x).max(),
         "tau": np.abs(a.log.tau - b.log.tau).max(),
     }
-    print(f"\n{name}, {duration} s, h = {steps[0]} vs {steps[1]}: e_max {a.metrics['e_max']:.10e} vs "
-          f"{b.metrics['e_max']:.10e}; largest differences " + ", ".join(f"{k} {v:.2e}" for k, v in diff.items()))
+    print(f"\n{name}, {duration} s, h = {steps[0]} vs {steps[1]}: e_max {a.metrics.e_max:.10e} vs "
+          f"{b.metrics.e_max:.10e}; largest differences " + ", ".join(f"{k} {v:.2e}" for k, v in diff.items()))
     return a, b, diff
 
 
@@ -148,13 +154,13 @@ def test_rk4_at_1e4_is_converged_filter_run(experiment):
     benchmark reports (e_max 1.8e-4 m, its error band).
     """
     a, b, diff = _compare_timesteps(experiment, "filter")
-    assert a.metrics["e_max"] == pytest.approx(b.metrics["e_max"], rel=1e-6)
+    assert a.metrics.e_max == pytest.approx(b.metrics.e_max, rel=1e-6)
     assert diff["q"] < 1e-9
     assert diff["qdot"] < 1e-8
     assert diff["x"] < 1e-9
     assert diff["tau"] < 1e-4
-    assert a.metrics["torque_saturation_s"] == b.metrics["torque_saturation_s"]
-    assert a.metrics["velocity_saturation_s"] == b.metrics["velocity_saturation_s"]
+    assert a.metrics.torque_saturation_s == b.metrics.torque_saturation_s
+    assert a.metrics.velocity_saturation_s == b.metrics.velocity_saturation_s
 
 
 def test_rk4_at_1e4_is_converged_no_filter_run(experiment):
@@ -166,7 +172,7 @@ def test_rk4_at_1e4_is_converged_no_filter_run(experiment):
     two runs differ by a 5 N torque sample and e_max over 3 s by 50 %.
     """
     a, b, diff = _compare_timesteps(experiment, "no_filter")
-    assert a.metrics["e_max"] == pytest.approx(b.metrics["e_max"], rel=1e-6)
+    assert a.metrics.e_max == pytest.approx(b.metrics.e_max, rel=1e-6)
     assert diff["tau"] < 1e-4
     assert diff["q"] < 1e-9
 
@@ -203,16 +209,17 @@ def _raising_scaler(at_sample):
 @pytest.mark.parametrize("at_sample", [0, 37])
 @pytest.mark.parametrize("integrator", ["RK4", "EULER"])
 def test_callback_uninstalled_when_the_scaler_raises(experiment, monkeypatch, at_sample, integrator):
-    scalers.names()  # load the built-in scalers before patching the registry
-    monkeypatch.setitem(scalers._REGISTRY, "test_raising", _raising_scaler(at_sample))
-    monkeypatch.setitem(scalers._OPTIONS, "test_raising", {})
+    scalers.register("test_raising")(_raising_scaler(at_sample))
     e = dataclasses.replace(experiment, duration=0.1, integrator=integrator)
     assert mujoco.get_mjcb_control() is None
-    with pytest.raises(Boom, match=f"sample {at_sample}"):
-        run(e, RunSpec("boom", "test_raising"))
+    try:
+        with pytest.raises(Boom, match=f"sample {at_sample}"):
+            run(prepare(e), RunSpec("boom", "test_raising"))
+    finally:
+        scalers.REGISTRY.discard("test_raising")
     assert mujoco.get_mjcb_control() is None
     # and the next run is unaffected
-    res = run(e, e.run("no_filter"))
+    res = run(prepare(e), e.run("no_filter"))
     assert res.log.length == 101
     assert mujoco.get_mjcb_control() is None
 

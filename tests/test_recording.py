@@ -14,19 +14,23 @@ import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
 
-from atls.config import DEFAULT_CONFIG, load_experiment
-from atls.recording import TIMELINE, display_clip, joint_plane, record_experiment
-from atls.run import run, setup
+from atls.config import load_experiment
+from atls.display import display_clip
+from atls.recording import TIMELINE, joint_plane, record_experiment
+from atls.prepare import prepare
+from atls.run import run
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
 
 DURATION = 1.0
 
 
 @pytest.fixture(scope="module")
 def experiment():
-    e = load_experiment(DEFAULT_CONFIG)
+    e = load_experiment("paper_cartesian")
     e = dataclasses.replace(e, duration=DURATION)
-    s = setup(e)
-    results = [run(e, spec, s) for spec in e.runs]
+    s = prepare(e)
+    results = [run(s, spec) for spec in e.runs]
     return e, s, results
 
 
@@ -147,7 +151,7 @@ def test_metrics_and_paths(experiment, recorded):
     _, c = recorded
     r = results[1]
     doc = c.static_value(f"/runs/{r.spec.name}/metrics", "TextDocument:text")[0]
-    assert "e_max" in doc and f"{r.metrics['e_max']:.4g}" in doc
+    assert "e_max" in doc and f"{r.metrics.e_max:.4g}" in doc
     ref = np.array(c.static_value(f"/runs/{r.spec.name}/plane/reference", "LineStrips2D:strips")[0])
     assert ref.shape[1] == 2 and ref.shape[0] > 100
     g = np.zeros((3, 2))
@@ -279,7 +283,6 @@ def test_joint_plane_only_for_cartesian_robots(experiment):
     _, s, _ = experiment
     assert joint_plane(s).labels == ("q1", "q2")
     from atls.robots import load_robot
-    from atls.config import REPO_ROOT
 
     arm = load_robot(REPO_ROOT / "models" / "planar_2r.xml")  # two hinges: joints are angles
     assert joint_plane(SimpleNamespace(robot=arm)) is None

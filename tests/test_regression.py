@@ -3,6 +3,8 @@ experiment and checks summary.json against tests/expected.toml."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import json
 import tomllib
 
@@ -10,7 +12,9 @@ import numpy as np
 import pytest
 
 from atls.cli import main
-from atls.config import REPO_ROOT
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
 
 EXPECTED = tomllib.loads((REPO_ROOT / "tests" / "expected.toml").read_text())["paper_cartesian"]
 

@@ -2,28 +2,69 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from atls import scalers
-from atls.config import REPO_ROOT, load_experiment
+from atls.config import load_experiment
 from atls.control import ComputedTorque
 from atls.paths import joint_reference
 from atls.robots import InverseDynamics
-from atls.run import scaler_context, setup
+from atls.prepare import prepare
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
 def ctx():
     e = load_experiment(REPO_ROOT / "experiments" / "paper_cartesian.toml")
-    s = setup(e)
-    return e, s, scaler_context(s, InverseDynamics(s.robot))
+    s = prepare(e)
+    return e, s, s.context(InverseDynamics(s.robot))
 
 
 def test_registry_lists_builtin_scalers():
     assert {"none", "atls"} <= set(scalers.names())
-    with pytest.raises(KeyError, match="unknown scaler 'nope'"):
+    with pytest.raises(scalers.UnknownName, match="unknown scaler 'nope'"):
         scalers.build("nope", None)
+
+
+def test_build_checks_options_against_the_declaration(ctx):
+    """A typo or a wrong type in an option given from Python is an error, not silently ignored."""
+    e, s, c = ctx
+    with pytest.raises(scalers.OptionError, match="torque_margn: unknown option; known: torque_margin"):
+        scalers.build("atls", c, {"torque_margn": 0.1})
+    with pytest.raises(scalers.OptionError, match="torque_margin: must be in"):
+        scalers.build("atls", c, {"torque_margin": 1.0})
+    with pytest.raises(scalers.OptionError, match="lookahead_grid: must be an integer"):
+        scalers.effective("atls_lookahead", {"lookahead_grid": 10.5})
+    assert scalers.effective("atls_lookahead", {"stop_at_end": True}) == {
+        "torque_margin": 0.0, "lookahead_margin": 0.1, "lookahead_grid": 2000, "stop_at_end": True}
+    assert scalers.effective("none") == {}
+
+
+@pytest.mark.parametrize("name", ["atls", "atls_lookahead", "symmetric", "dahl_nielsen", "ruckig", "toppra"])
+def test_every_scaler_hands_terms_that_equal_eq8(ctx, name):
+    """The protocol's promise: terms evaluated at this sample's (x, xdot) and measured (q, qdot),
+    so that b1 xddot + b2 is the law (8) the controller would evaluate itself."""
+    e, s, c = ctx
+    sc = scalers.build(name, c)
+    sc.reset()
+    ctl = ComputedTorque(c.dynamics, s.robot.limits, np.array(e.kp), np.array(e.kv))
+    rng = np.random.default_rng(7)
+    g, ref = np.zeros((3, 2)), np.zeros((3, 2))
+    checked = 0
+    for k in range(0, 8000, 97):
+        q = rng.normal(0, 0.3, 2)
+        qdot = rng.normal(0, 0.5, 2)
+        ps = sc.sample(k, k * 1e-3, q, qdot)
+        assert ps.terms is not None
+        joint_reference(s.path, ps.x, ps.xdot, ps.xddot, g, ref)
+        np.testing.assert_allclose(ctl.command_from_terms(ps.terms.b1, ps.terms.b2, ps.xddot),
+                                   ctl.command(ref, q, qdot), rtol=1e-12, atol=1e-10)
+        checked += 1
+    assert checked > 50
 
 
 def test_none_scaler_is_the_time_law(ctx):

@@ -3,6 +3,8 @@ resume, failures, the table, statistics and plots (tiny sweeps of 0.5-s runs).""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import json
 import math
 import sys
@@ -10,8 +12,10 @@ import sys
 import pytest
 
 from atls.cli import main
-from atls.config import REPO_ROOT, ConfigError, load_experiment
+from atls.config import ConfigError, load_experiment
 from atls import sweep as sw
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
 
 PAPER_TEXT = (REPO_ROOT / "experiments" / "paper_cartesian.toml").read_text()
 
@@ -34,8 +38,7 @@ TINY_RUNS = 2 * 2 * 2 + 2 * 2
 
 def config(tmp_path, sweep_text=TINY_SWEEP, duration=0.5, name="tiny", extra=None):
     text = PAPER_TEXT.replace("duration = 14.0", f"duration = {duration}").replace(
-        'name = "paper_cartesian"', f'name = "{name}"').replace(
-        '"../models/cartesian_planar.xml"', f'"{REPO_ROOT / "models" / "cartesian_planar.xml"}"')
+        'name = "paper_cartesian"', f'name = "{name}"')
     if extra:
         text = extra(text)
     p = tmp_path / f"{name}.toml"
@@ -148,8 +151,10 @@ def test_same_table_with_1_and_2_workers(one_worker, tmp_path):
 def test_order_does_not_matter(one_worker):
     """The points run in reverse order in this process give the same rows."""
     s, one = one_worker
-    job = sw._Job(s.experiment, s.base, s.base_noise, s.options, s.config_hash)
-    sw._SETUPS.clear()
+    from atls.sweep import worker
+
+    job = sw.Job(s.experiment, s.base, s.base_noise, s.options, s.config_hash)
+    worker._PREPARED.clear()
     rows = {r["run_id"]: r for r in (sw.execute(job, p) for p in reversed(s.points))}
     assert comparable([rows[p["run_id"]] for p in s.points]) == comparable(sw.read_table(one.table))
 
@@ -164,14 +169,15 @@ def test_same_table_on_a_local_ray_instance(one_worker, tmp_path):
 
 def test_sweep_run_equals_the_plain_run(one_worker):
     """Seed 1 at the template's amplitude, atls, no mismatch: the config's own filter_noise run."""
+    from atls.prepare import prepare
     from atls.run import run
 
     s, one = one_worker
     row = next(r for r in one.rows if r["scaler"] == "atls" and r["seed"] == 1 and r["noise_scale"] == 1.0
                and r["mass_scale"] == 1.0 and r["tau_scale"] == 1.0)
-    plain = run(s.experiment, s.experiment.run("filter_noise"))
+    plain = run(prepare(s.experiment), s.experiment.run("filter_noise"))
     for k in ("e_max", "e_max_measured", "torque_saturation_s", "velocity_saturation_s"):
-        assert row[k] == plain.metrics[k]
+        assert row[k] == getattr(plain.metrics, k)
 
 
 # --- outputs: table, stats, plots, resume, failures ----------------------------------------
@@ -199,9 +205,7 @@ def test_outputs_stats_and_plots(one_worker):
     for m in ("e_max_measured", "t_complete", "torque_saturation_s", "velocity_saturation_s"):
         assert set(g[m]) >= {"median", "p5", "p95", "worst"}
     assert g["t_complete"]["incomplete"] == 2  # 0.5 s: r has not reached the end
-    from atls.sweep_stats import format_stats
-
-    table = format_stats(stats)
+    table = sw.format_stats(stats)
     for h in ("e_max [m] (true q)", "e_max [m] (measured q)", "t_complete [s]", "median", "p5", "p95", "worst",
               "fail"):
         assert h in table
@@ -261,8 +265,10 @@ def test_failed_runs_are_recorded_and_the_sweep_goes_on(tmp_path):
 
 def test_an_exception_in_a_run_is_a_failed_row(tmp_path, monkeypatch):
     s = sw.load_sweep(config(tmp_path, "[sweep]\nseeds = 1\n", name="boom"))
-    job = sw._Job(s.experiment, s.base, s.base_noise, s.options, s.config_hash)
+    job = sw.Job(s.experiment, s.base, s.base_noise, s.options, s.config_hash)
     import atls.run
+
+    atls_run_real = atls.run.run
 
     def boom(*a, **k):
         raise RuntimeError("solver exploded")
@@ -271,24 +277,30 @@ def test_an_exception_in_a_run_is_a_failed_row(tmp_path, monkeypatch):
     row = sw.execute(job, s.points[0])
     assert row["status"] == "failed" and row["error"].startswith("RuntimeError: solver exploded")
 
-    def nan_run(e, spec, prepared=None):
+    def nan_run(prepared, spec):
+        import dataclasses
+
         from atls.run import RunResult
 
-        metrics = {k: math.nan for k in ("e_max", "e_max_measured")}
-        metrics.update(t_complete=None, torque_saturation_s=0.0, velocity_saturation_s=0.0, finite=False)
-        return RunResult(spec, None, metrics, 1.0, 1.0, 0)
+        real = atls_run_real(prepared, spec)
+        metrics = dataclasses.replace(real.metrics, e_max=math.nan, e_max_measured=math.nan, finite=False)
+        return RunResult(spec, real.log, metrics, 1.0, 1.0)
 
     monkeypatch.setattr(atls.run, "run", nan_run)
     row = sw.execute(job, s.points[0])
     assert row["status"] == "failed" and "non-finite e_max" in row["error"]
 
 
-def test_csv_where_pyarrow_is_missing(tmp_path, monkeypatch, one_worker):
+def test_table_reads_with_pandas(one_worker):
+    """The Parquet table is the one format; pandas reads the same rows."""
+    import pandas as pd
+
     _, one = one_worker
-    monkeypatch.setattr(sw, "have_pyarrow", lambda: False)
-    _, res = run_tiny(tmp_path, tmp_path / "out", workers=2)
-    assert res.table.name == "runs.csv"
-    assert comparable(sw.read_table(res.table)) == comparable(sw.read_table(one.table))
+    df = pd.read_parquet(one.table)
+    rows = sw.read_table(one.table)
+    assert list(df.columns) == list(rows[0]) and len(df) == len(rows) == TINY_RUNS
+    assert df["e_max"].tolist() == [r["e_max"] for r in rows]
+    assert set(df["status"]) == {"ok"}
 
 
 def test_warnings_of_a_run_go_into_its_row(tmp_path, monkeypatch):
@@ -297,7 +309,7 @@ def test_warnings_of_a_run_go_into_its_row(tmp_path, monkeypatch):
     import atls.run
 
     s = sw.load_sweep(config(tmp_path, "[sweep]\nseeds = 1\n", name="warn"))
-    job = sw._Job(s.experiment, s.base, s.base_noise, s.options, s.config_hash)
+    job = sw.Job(s.experiment, s.base, s.base_noise, s.options, s.config_hash)
     real = atls.run.run
 
     def noisy(*a, **k):

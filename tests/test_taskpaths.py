@@ -2,16 +2,21 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from atls.config import REPO_ROOT
+
 from atls.paths import JointSpline
+from atls.robots import load_robot
 from atls.taskpaths import IKError, TaskEllipse, TaskLine
 
-UR5 = str(REPO_ROOT / "models" / "ur5.xml")
-PANDA = str(REPO_ROOT / "models" / "panda.xml")
-P2R = str(REPO_ROOT / "models" / "planar_2r.xml")
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+UR5 = load_robot(REPO_ROOT / "models" / "ur5.xml")
+PANDA = load_robot(REPO_ROOT / "models" / "panda.xml")
+P2R = load_robot(REPO_ROOT / "models" / "planar_2r.xml")
 
 
 def fd_check(path, xs, h=1e-6, tol=2e-6):

@@ -1,34 +1,74 @@
 """Scalers: what turns the nominal time-law r(t) into the path motion (x, xdot, xddot).
 
-Every scaler has the same small interface, so the run loop never branches on
-its kind: ``reset()`` and ``sample(k, t, q, qdot) -> PathSample``, called once
-per control sample with the measured joint state.  A scaler is registered by
-name with :func:`register`; ``build(name, context, options)`` makes one.
+The protocol
+------------
+A scaler is an object with ``name``, ``reset()`` and ``sample(k, t, q, qdot)``:
+
+* ``reset()`` puts it back in the state it was built in (a run calls it first;
+  one built scaler serves several runs in turn).
+* ``sample(k, t, q, qdot)`` is called once per control sample ``k``, at the
+  sampling instant ``t = k T``, with the *measured* joint state (noise
+  included).  It returns a :class:`PathSample`: the path motion
+  ``(x_k, xdot_k, xddot_k)`` the controller tracks at this sample (the
+  controller turns it into ``q_d = Gamma(x)``, ``qdot_d = Gamma'(x) xdot``,
+  ``qddot_d = Gamma''(x) xdot^2 + Gamma'(x) xddot``, eqs. (1), (3), (4), and
+  applies the computed torque (8)), the nominal ``(r(t), rdot(t))`` it was made
+  from, the bounds it worked under (for the log and the metrics; ``NO_BOUNDS``
+  when it computes none) and whether the acceleration range was empty.
+
+Computed-torque terms.  ``PathSample.terms`` is ``None``, or a
+:class:`CTTerms` ``(g, qdot_d, b1, b2)`` that the scaler has *already
+evaluated for this very sample*: ``g = [Gamma(x_k), Gamma'(x_k), Gamma''(x_k)]``,
+``qdot_d = Gamma'(x_k) xdot_k``, and ``b1``, ``b2`` of eqs. (10)-(11) at
+``(x_k, xdot_k)`` and the measured ``(q, qdot)`` given to ``sample``, with the
+run's own dynamics model (``context.dynamics``) and gains (``context.kp``,
+``context.kv``).  Then ``b1 xddot_k + b2`` *is* the law (8) (that is eq. (9)),
+and the controller uses it instead of evaluating (8) again: the paper's point
+that the KBE reuses the controller's terms.  A scaler must not hand terms from
+another state, model or gains (the run would then apply a torque that is not
+(8)); ``tests/test_scalers.py`` checks the identity for every built-in scaler.
+The arrays may be buffers the scaler reuses: they are read before the next call.
+
+A scaler is registered by name with :func:`register`, which also declares its
+options (:class:`atls.options.Option`); :func:`build` checks the options given
+against the declaration and fills in the defaults.  Names resolve through one
+:class:`atls.registry.Registry`: the built-ins (every module of this package),
+the ``atls.scalers`` entry points of installed packages, and
+``package.module:attribute`` references.  A plugin's entry is a factory
+``factory(context, options) -> Scaler``; its options reach it unchanged unless
+it declares them in an attribute ``atls_options`` (a tuple of ``Option``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Callable, NamedTuple, Protocol
+from typing import Any, Callable, NamedTuple, Protocol, Sequence
 
 import numpy as np
 
 from atls.bounds import CTTerms
 from atls.filter import Bounds
+from atls.options import Option, OptionError, effective_options
 from atls.paths import Path
+from atls.registry import Registry, UnknownName
 from atls.robots import InverseDynamics, Limits, Robot
 from atls.timelaws import TimeLaw
 
-__all__ = ["CTTerms", "PathSample", "Scaler", "ScalerContext", "register", "build", "names", "NO_BOUNDS"]
+__all__ = ["CTTerms", "PathSample", "Scaler", "ScalerContext", "ScalerFactory", "register", "build", "names",
+           "options_of", "effective", "unavailable", "REGISTRY", "NO_BOUNDS", "Option", "OptionError",
+           "UnknownName", "TORQUE_MARGIN"]
 
 NO_BOUNDS = Bounds(float("nan"), float("nan"), float("nan"), float("nan"))
 """Logged by scalers that compute no bounds."""
 
+TORQUE_MARGIN = Option("torque_margin", float, 0.0, "fraction of the torque range (6) the KBE keeps back "
+                       "for the feedback terms and noise (0: the paper's setting)", low=0.0, high=1.0,
+                       high_open=True)
+"""The option every KBE-based scaler shares."""
+
 
 class PathSample(NamedTuple):
-    """The path motion for one control sample, the nominal reference ``(r, rdot)``
-    it was made from, the bounds it was made under, and (from KBE-based scalers)
-    the computed-torque terms, which the controller then reuses."""
+    """One sample of a scaler: the path motion, the reference, the bounds, and optional (9) terms."""
 
     x: float
     xdot: float
@@ -41,6 +81,8 @@ class PathSample(NamedTuple):
 
 
 class Scaler(Protocol):
+    """See the module text for what ``sample`` must return."""
+
     name: str
 
     def reset(self) -> None: ...
@@ -50,7 +92,7 @@ class Scaler(Protocol):
 
 @dataclass
 class ScalerContext:
-    """What a scaler may use: the robot, its dynamics, the path, the time-law, limits, gains."""
+    """What a scaler may use: the robot, the run's dynamics model, the path, the time-law, limits, gains."""
 
     robot: Robot
     dynamics: InverseDynamics
@@ -64,25 +106,11 @@ class ScalerContext:
     extras: dict[str, Any] = field(default_factory=dict)
 
 
-_REGISTRY: dict[str, Callable[[ScalerContext, dict[str, Any]], Scaler]] = {}
-_UNAVAILABLE: dict[str, str] = {}
-_OPTIONS: dict[str, dict[str, type | tuple[type, ...]]] = {}
+ScalerFactory = Callable[[ScalerContext, dict[str, Any]], Scaler]
 
 
-def register(name: str, options: dict[str, type | tuple[type, ...]] | None = None):
-    """Class decorator: make a scaler buildable by ``name``, with its option names and types."""
-
-    def deco(factory):
-        _REGISTRY[name] = factory
-        _OPTIONS[name] = dict(options or {})
-        return factory
-
-    return deco
-
-
-def _load_builtin() -> None:
-    # Every module of this package registers its scalers when imported; importing
-    # them on first use keeps `import atls` light and adds new scalers by adding files.
+def _load_builtin(registry: Registry) -> None:
+    # Every module of this package registers its scaler when imported: a new scaler is a new file.
     import importlib
     import pkgutil
 
@@ -90,28 +118,45 @@ def _load_builtin() -> None:
         try:
             importlib.import_module(f"{__name__}.{info.name}")
         except ModuleNotFoundError as exc:  # a peer whose library is not installed
-            _UNAVAILABLE[info.name] = f"needs the package {exc.name!r} (pip install {exc.name})"
+            registry.problem(info.name, f"needs the package {exc.name!r} (pip install {exc.name})")
+
+
+REGISTRY = Registry("scaler", "atls.scalers", _load_builtin)
+
+
+def register(name: str, options: Sequence[Option] = ()) -> Callable[[ScalerFactory], ScalerFactory]:
+    """Class decorator: make a scaler buildable by ``name`` and declare its options."""
+
+    def deco(factory):
+        factory.atls_options = tuple(options)
+        REGISTRY.add(name, factory)
+        return factory
+
+    return deco
 
 
 def names() -> list[str]:
-    _load_builtin()
-    return sorted(_REGISTRY)
+    return REGISTRY.names()
 
 
 def unavailable() -> dict[str, str]:
-    """Scaler modules that could not be imported, with the reason (a missing package)."""
-    _load_builtin()
-    return dict(_UNAVAILABLE)
+    """Scaler modules and plugins that could not be loaded, with the reason."""
+    return REGISTRY.problems()
 
 
-def options_of(name: str) -> dict[str, type | tuple[type, ...]]:
-    _load_builtin()
-    return _OPTIONS[name]
+def options_of(name: str) -> tuple[Option, ...] | None:
+    """The options ``name`` declares, or ``None`` when it declares none (an undeclared plugin)."""
+    declared = getattr(REGISTRY.resolve(name), "atls_options", None)
+    return None if declared is None else tuple(declared)
+
+
+def effective(name: str, options: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The options ``name`` runs with: its declared defaults updated with ``options``, checked
+    (:class:`OptionError` when one is unknown, of the wrong type or out of range)."""
+    return effective_options(options_of(name), options)
 
 
 def build(name: str, context: ScalerContext, options: dict[str, Any] | None = None) -> Scaler:
-    _load_builtin()
-    if name not in _REGISTRY:
-        hint = "".join(f"; module {m} {why}" for m, why in sorted(_UNAVAILABLE.items()))
-        raise KeyError(f"unknown scaler {name!r}; known: {', '.join(sorted(_REGISTRY))}{hint}")
-    return _REGISTRY[name](context, dict(options or {}))
+    """A scaler ``name`` for ``context``, with its effective options (see :func:`effective`)."""
+    factory = REGISTRY.resolve(name)
+    return factory(context, effective(name, options))

@@ -8,10 +8,10 @@ import numpy as np
 
 from atls.bounds import KBE
 from atls.filter import ATLSFilter
-from atls.scalers import PathSample, ScalerContext, register
+from atls.scalers import TORQUE_MARGIN, PathSample, ScalerContext, register
 
 
-@register("atls", options={"torque_margin": float})
+@register("atls", options=(TORQUE_MARGIN,))
 class ATLSScaler:
     """Each sample: bounds from the KBE at the filter's state, then one filter step toward r(t).
 
@@ -29,7 +29,7 @@ class ATLSScaler:
             context.limits,
             context.kp,
             context.kv,
-            torque_margin=float(options.get("torque_margin", 0.0)),
+            torque_margin=options["torque_margin"],
         )
         self.x0 = context.path.x_start
         self.filter = ATLSFilter(context.T, x0=self.x0)

@@ -59,15 +59,20 @@ import numpy as np
 
 from atls.filter import Bounds
 from atls.lookahead import DEFAULT_GRID, DEFAULT_MARGIN, controllable_velocity
-from atls.scalers import PathSample, ScalerContext, register
+from atls.scalers import TORQUE_MARGIN, Option, PathSample, ScalerContext, register
 from atls.scalers.atls_filter import ATLSScaler
 
 _BISECTIONS = 40
 """Bisection steps of the look-ahead bound: ``2^-40`` of the bound, far below rounding of x."""
 
 
-@register("atls_lookahead", options={"torque_margin": float, "lookahead_margin": float,
-                                   "lookahead_grid": int, "stop_at_end": bool})
+@register("atls_lookahead", options=(
+    TORQUE_MARGIN,
+    Option("lookahead_margin", float, DEFAULT_MARGIN, "fraction of the KBE's torque range the look-ahead leaves "
+           "unused, for the feedback terms and noise", low=0.0, high=1.0, high_open=True),
+    Option("lookahead_grid", int, DEFAULT_GRID, "segments of the look-ahead's grid", low=1),
+    Option("stop_at_end", bool, False, "bring the path to rest at x_end (false: the end is left free)"),
+))
 class ATLSLookaheadScaler(ATLSScaler):
     """The ``atls`` scaler whose velocity bound is capped by the controllable velocity
     (options: see the module text)."""
@@ -76,22 +81,14 @@ class ATLSLookaheadScaler(ATLSScaler):
 
     def __init__(self, context: ScalerContext, options: dict[str, Any]) -> None:
         super().__init__(context, options)
-        margin = float(options.get("lookahead_margin", DEFAULT_MARGIN))
-        grid = options.get("lookahead_grid", DEFAULT_GRID)
-        stop = options.get("stop_at_end", False)
-        if not 0.0 <= margin < 1.0:
-            raise ValueError(f"lookahead_margin must be in [0, 1), got {margin}")
-        if isinstance(grid, bool) or not isinstance(grid, int) or grid < 1:
-            raise ValueError(f"lookahead_grid must be an integer >= 1, got {grid!r}")
-        if not isinstance(stop, bool):
-            raise ValueError(f"stop_at_end must be true or false, got {stop!r}")
-        kbe_margin = float(options.get("torque_margin", 0.0))
+        margin = options["lookahead_margin"]
+        kbe_margin = options["torque_margin"]
         self.T = context.T
         self.lookahead_margin = margin
         self.profile = controllable_velocity(
             context.dynamics, context.path, context.limits,
-            margin=1.0 - (1.0 - kbe_margin) * (1.0 - margin), n_grid=grid,
-            v_end=0.0 if stop else math.inf,
+            margin=1.0 - (1.0 - kbe_margin) * (1.0 - margin), n_grid=options["lookahead_grid"],
+            v_end=0.0 if options["stop_at_end"] else math.inf,
         )
         self.precompute_s = self.profile.seconds
 

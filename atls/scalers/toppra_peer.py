@@ -47,7 +47,7 @@ from atls.bounds import KBE, shrunk_torque_range
 from atls.lookahead import PathDynamics, path_dynamics
 from atls.paths import Path
 from atls.robots import InverseDynamics, Limits
-from atls.scalers import PathSample, ScalerContext, register
+from atls.scalers import TORQUE_MARGIN, Option, PathSample, ScalerContext, register
 
 __all__ = ["ToppraScaler", "TimeOptimalProfile", "time_optimal_profile"]
 
@@ -186,7 +186,10 @@ def time_optimal_profile(path: Path, dynamics: InverseDynamics, limits: Limits, 
     return prof
 
 
-@register("toppra", options={"torque_margin": float, "grid_points": int})
+@register("toppra", options=(
+    TORQUE_MARGIN,
+    Option("grid_points", int, 1001, "gridpoints of TOPP-RA's discretisation of the path", low=3),
+))
 class ToppraScaler:
     """Playback of the time-optimal profile, computed once from the robot, path and limits.
 
@@ -197,17 +200,22 @@ class ToppraScaler:
     name = "toppra"
 
     def __init__(self, context: ScalerContext, options: dict[str, Any]) -> None:
-        margin = float(options.get("torque_margin", 0.0))
+        margin = options["torque_margin"]
         t0 = time.perf_counter()
         self.profile = time_optimal_profile(context.path, context.dynamics, context.limits,
-                                            grid_points=int(options.get("grid_points", 1001)),
-                                            torque_margin=margin)
+                                            grid_points=options["grid_points"], torque_margin=margin)
         self.precompute_s = time.perf_counter() - t0
         self.timelaw = context.timelaw
         self.kbe = KBE(context.dynamics, context.path, context.limits, context.kp, context.kv, torque_margin=margin)
 
     def reset(self) -> None:
         pass
+
+    def figures(self) -> dict[str, Any]:
+        """The optimum's own figures, for ``atls compare``."""
+        p = self.profile
+        return {"toppra_duration_s": p.duration, "toppra_iterations": p.iterations,
+                "toppra_torque_excess_rel": p.torque_excess_rel}
 
     def sample(self, k: int, t: float, q: np.ndarray, qdot: np.ndarray) -> PathSample:
         x, xdot, xddot = self.profile.evaluate(t)

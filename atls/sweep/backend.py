@@ -1,0 +1,66 @@
+"""Where a sweep's runs go: one small interface, two implementations (a local pool, Ray).
+
+A backend takes the :class:`~atls.sweep.worker.Job` and the points to run and
+yields one table row per point as runs finish, in any order; it never raises
+for a failed run (that is a row with ``status = "failed"``), and it stops its
+workers when the consumer stops iterating or an interrupt arrives.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from typing import Iterator, Protocol
+
+from atls.sweep.worker import Job
+
+__all__ = ["Backend", "make_backend", "default_workers", "single_threaded_env", "THREAD_VARS"]
+
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+
+class Backend(Protocol):
+    name: str
+
+    def describe(self) -> str:
+        """Where the runs go, for the sweep's first line."""
+        ...
+
+    def rows(self, job: Job, points: list[dict]) -> Iterator[dict]:
+        """One row per point, as runs finish."""
+        ...
+
+
+def default_workers() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+@contextlib.contextmanager
+def single_threaded_env() -> Iterator[None]:
+    """Workers started inside inherit one BLAS/OpenMP thread each (no oversubscription)."""
+    old = {k: os.environ.get(k) for k in THREAD_VARS}
+    for k in THREAD_VARS:
+        os.environ[k] = "1"
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def make_backend(name: str, workers: int | None, address: str | None) -> Backend:
+    """``local`` (a process pool of ``workers``, default all cores) or ``ray`` (Ray tasks on a
+    local instance or the cluster at ``address``)."""
+    if name == "local":
+        from atls.sweep.local import LocalBackend
+
+        return LocalBackend(workers or default_workers())
+    from atls.sweep.raycluster import RayBackend
+
+    return RayBackend(workers, address)

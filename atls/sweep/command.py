@@ -1,0 +1,62 @@
+"""``atls sweep CONFIG``: the command line of a sweep."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+from atls.errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_RUNS_FAILED, UsageError
+from atls.sweep.grid import load_sweep
+from atls.sweep.runner import run_sweep
+
+__all__ = ["configure_parser", "command"]
+
+
+def configure_parser(p: argparse.ArgumentParser) -> None:
+    p.description = ("Run the [sweep] of an experiment config: every grid point of noise seeds and amplitudes, "
+                     "limit scales, gains, model mismatch and scalers; write runs.parquet, stats.json and plots. "
+                     f"Exit status {EXIT_RUNS_FAILED} when some runs failed (the table and statistics are still "
+                     f"written), {EXIT_INTERRUPTED} when interrupted (the table keeps what is done).")
+    p.add_argument("config", metavar="CONFIG", help="experiment TOML file (or a built-in experiment's name) "
+                   "with a [sweep] section")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="worker processes (local; default: all cores) or Ray tasks in flight (default: the "
+                   "cluster's CPUs)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local: a process pool on this machine (default); ray: Ray tasks (pip install 'atls[ray]')")
+    p.add_argument("--address", default=None, metavar="ADDR",
+                   help="the Ray cluster to run on, host:port (default: a local Ray instance)")
+    p.add_argument("--out", default="runs", metavar="DIR",
+                   help="output folder (default: runs); the sweep writes DIR/<experiment>/")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--force", action="store_true", help="start over, replacing an earlier sweep's outputs")
+    g.add_argument("--resume", action="store_true", help="keep the runs in the table, run only the missing ones")
+    p.add_argument("--limit", type=int, default=None, metavar="N",
+                   help="run at most N of the missing runs now, spread over the grid (default: all)")
+    p.add_argument("--seeds", type=int, default=None, metavar="N",
+                   help="use only the first N seeds of every grid (default: all the config lists)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+
+
+def command(args: argparse.Namespace) -> int:
+    from atls.outputs import out_root
+
+    out = out_root("atls sweep", args.out)
+    sweep = load_sweep(args.config)
+    if args.seeds is not None:
+        if args.seeds < 1:
+            raise UsageError("atls sweep", "--seeds", f"must be >= 1, got {args.seeds}")
+        sweep = sweep.limited(args.seeds)
+
+    def terminate(signum, frame):  # SIGTERM stops the sweep like Ctrl-C: the table keeps what is done
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, terminate)
+    try:
+        result = run_sweep(sweep, out, workers=args.workers, backend=args.backend,
+                           address=args.address, force=args.force, resume=args.resume, limit=args.limit,
+                           progress=not args.no_progress)
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    if result.interrupted:
+        return EXIT_INTERRUPTED
+    return EXIT_RUNS_FAILED if result.failed else EXIT_OK

@@ -1,0 +1,57 @@
+"""The sweep's table: one row per run, one Parquet file, readable with pandas.
+
+``write_table(path, rows)`` writes atomically (a half-written table never
+replaces a good one); ``read_table(path)`` gives the rows back as dicts, and
+``pandas.read_parquet(path)`` reads the same file as a DataFrame.  Column
+types are inferred from the values (strings, booleans, integers, floats);
+``options`` and other structured values are JSON strings.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from atls.outputs import atomic_path
+
+__all__ = ["TABLE_NAME", "TIMING_COLUMNS", "STRING_COLUMNS", "write_table", "read_table"]
+
+TABLE_NAME = "runs.parquet"
+TIMING_COLUMNS = ("wall_s", "realtime_factor")
+"""Columns that depend on the machine, not on the run's parameters."""
+STRING_COLUMNS = frozenset({"run_id", "config_hash", "status", "error", "scaler", "name", "options",
+                            "noise_kind", "warnings", "filter_core"})
+
+
+def _columns(rows: list[dict]) -> list[str]:
+    return list(dict.fromkeys(k for r in rows for k in r))
+
+
+def _array(name: str, values: list[Any]) -> pa.Array:
+    present = [v for v in values if v is not None]
+    if name in STRING_COLUMNS:
+        return pa.array([None if v is None else str(v) for v in values], type=pa.string())
+    if not present:
+        return pa.array(values, type=pa.null())
+    if all(isinstance(v, bool) for v in present):
+        return pa.array(values, type=pa.bool_())
+    if all(isinstance(v, int) and not isinstance(v, bool) for v in present):
+        return pa.array(values, type=pa.int64())
+    if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in present):
+        return pa.array([None if v is None else float(v) for v in values], type=pa.float64())
+    return pa.array([None if v is None else str(v) for v in values], type=pa.string())
+
+
+def write_table(path: Path, rows: list[dict]) -> None:
+    """``rows`` into the Parquet file ``path``, atomically."""
+    cols = _columns(rows)
+    table = pa.table({c: _array(c, [r.get(c) for r in rows]) for c in cols})
+    with atomic_path(Path(path)) as tmp:
+        pq.write_table(table, tmp)
+
+
+def read_table(path: Path) -> list[dict]:
+    return pq.read_table(Path(path)).to_pylist()

@@ -1,0 +1,1 @@
+"""Built-in experiments of atls (TOML configs), shipped as package data: ``importlib.resources.files("atls.experiments")``."""
