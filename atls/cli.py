@@ -14,48 +14,57 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import threading
+import warnings
 from pathlib import Path
 from typing import Sequence
 
 from atls import data
-from atls.errors import EXIT_OK, EXIT_RUNS_FAILED, EXIT_STATUSES, AtlsError, ConfigError, UsageError
+from atls.errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_RUNS_FAILED, EXIT_STATUSES, AtlsError, ConfigError, UsageError
 from atls.tables import fmt, render
 
 __all__ = ["main", "format_run_table", "run_experiment"]
 
 
-def format_run_table(experiment: str, rows: list[dict], unit: str = "joint units") -> str:
-    """The per-experiment table that ``atls run`` prints; ``unit`` is e_max's (m or rad)."""
-    head = ("run", "scaler", f"e_max [{unit}]", f"e_max meas [{unit}]", "t_complete [s]", "tau sat [s]",
-            "qdot sat [s]", "tau excess", "qdot_d excess", "wall [s]", "RTF")
+EXCESS_LEGEND = ("tau excess: largest excess of the unsaturated torque command (8) over its bound (6); "
+                 "qdot_d excess: largest excess of the reference joint velocity Gamma'(x) xdot over (7)")
+
+
+def format_run_table(experiment: str, rows: list[dict], units=None) -> str:
+    """The per-experiment table that ``atls run`` prints, in the robot's ``units`` (atls.units)."""
+    q, qdot, tau = (units.q, units.qdot, units.tau) if units is not None else ("q", "q/s", "tau")
+    head = ("run", "scaler", f"e_max [{q}]", f"e_max meas [{q}]", "t_complete [s]", "tau sat [s]",
+            "qdot sat [s]", f"tau excess [{tau}]", f"qdot_d excess [{qdot}]", "wall [s]", "RTF")
     lines = [(
         r["name"], r["scaler"], fmt(r["e_max"], ".4g"), fmt(r["e_max_measured"], ".4g"),
         fmt(r["t_complete"], ".3f"), fmt(r["torque_saturation_s"], ".3f"),
         fmt(r["velocity_saturation_s"], ".3f"), fmt(r["torque_excess"], ".3g"),
         fmt(r["velocity_ref_excess"], ".3g"), fmt(r["wall_s"], ".2f"), fmt(r["realtime_factor"], ".1f"),
     ) for r in rows]
-    return render(experiment, head, lines, left=2)
+    return render(experiment, head, lines, left=2) + "\n  " + EXCESS_LEGEND
 
 
 def run_experiment(prepared, out_root: Path, force: bool, *, figures: bool = True, recording: bool = True,
                    stream=None) -> dict:
-    """Run every run of one prepared experiment, print its table, write its outputs; return the summary."""
-    from atls.outputs import prepare_dir, run_output_names, write_run_outputs
+    """Run every run of one prepared experiment, print its table, write its outputs (together, at the
+    end: an interrupted run leaves none); return the summary."""
+    from atls.outputs import run_output_names, staged, write_run_outputs
     from atls.run import run_all
     from atls.summary import experiment_header, summary_row
     from atls.units import units_of
 
     stream = stream or sys.stdout
     e = prepared.experiment
-    out_dir = out_root / e.name
-    prepare_dir(out_dir, run_output_names(e), force)  # again: another process may have written
-    results = run_all(prepared, progress=lambda spec: print(f"  running {e.name}/{spec.name} ({spec.scaler}) ...",
-                                                            file=stream, flush=True))
-    rows = [summary_row(r) for r in results]
-    print(format_run_table(e.name, rows, units_of(prepared.robot, prepared.path).q), file=stream)
-    summary = {**experiment_header(e), "runs": rows}
-    written = write_run_outputs(out_dir, prepared, results, summary, figures=figures, recording=recording)
-    print("  wrote " + ", ".join(str(p) for p in written), file=stream)
+    folder = out_root / e.name
+    names = run_output_names(e)
+    with staged(folder, names, force) as stage:
+        results = run_all(prepared, progress=lambda spec: print(f"  running {e.name}/{spec.name} ({spec.scaler}) ...",
+                                                                file=stream, flush=True))
+        rows = [summary_row(r) for r in results]
+        print(format_run_table(e.name, rows, units_of(prepared.robot, prepared.path)), file=stream)
+        summary = {**experiment_header(e, prepared.robot), "runs": rows}
+        written = write_run_outputs(stage, prepared, results, summary, figures=figures, recording=recording)
+    print("  wrote " + ", ".join(str(folder / p.name) for p in written), file=stream)
     bad = [r["name"] for r in rows if not r.get("finite", True)]
     if bad:
         print(f"atls: error: {e.name}: runs {', '.join(bad)} produced non-finite values", file=sys.stderr)
@@ -63,13 +72,12 @@ def run_experiment(prepared, out_root: Path, force: bool, *, figures: bool = Tru
 
 
 def _cmd_run(args) -> int:
-    from atls.config import load_experiment
+    from atls.api import load, prepare
     from atls.outputs import out_root, prepare_dir, run_output_names
-    from atls.prepare import prepare
 
     out = out_root("atls run", args.out)
     refs = list(args.configs) or [data.DEFAULT_EXPERIMENT]
-    experiments = [load_experiment(c) for c in refs]  # every config checked before any run
+    experiments = [load(c) for c in refs]  # every config checked before any run
     names = [e.name for e in experiments]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
@@ -86,30 +94,30 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_compare(args) -> int:
+    from atls.api import load, prepare
     from atls.compare import VELOCITY_LEAVE_TOL, compare, format_compare_table, parse_scalers
-    from atls.config import load_experiment
-    from atls.outputs import compare_output_names, out_root, prepare_dir, write_compare_outputs
-    from atls.prepare import prepare
+    from atls.outputs import compare_output_names, out_root, prepare_dir, staged, write_compare_outputs
     from atls.summary import experiment_header
     from atls.units import units_of
 
-    experiment = load_experiment(args.config or data.DEFAULT_EXPERIMENT)
+    experiment = load(args.config or data.DEFAULT_EXPERIMENT)
     names = parse_scalers(args.scalers)
-    out_dir = out_root("atls compare", args.out) / experiment.name / "compare"
-    prepare_dir(out_dir, compare_output_names(experiment), args.force)
+    folder = out_root("atls compare", args.out) / experiment.name / "compare"
+    prepare_dir(folder, compare_output_names(experiment), args.force, create=False)
     prepared = prepare(experiment, build_scalers=False)
-    result = compare(prepared, names, progress=lambda s: print(f"  running {experiment.name}/{s.name} ...",
-                                                               flush=True))
-    rows = result.rows()
-    for entry in result.failed:
-        print(f"  {entry.spec.name} failed: {entry.error}")
-    print(format_compare_table(experiment.name, rows, units_of(prepared.robot, prepared.path).q))
-    summary = {**experiment_header(experiment), "kind": "compare", "scalers": list(names),
-               "reference": {"t_end": prepared.timelaw.t_end, "x_end": prepared.path.x_end},
-               "velocity_leave_tol": VELOCITY_LEAVE_TOL, "runs": rows}
-    written = write_compare_outputs(out_dir, result, summary, figures=not args.no_figures,
-                                    recording=not args.no_recording)
-    print("  wrote " + ", ".join(str(p) for p in written))
+    with staged(folder, compare_output_names(experiment), args.force) as stage:
+        result = compare(prepared, names, progress=lambda s: print(f"  running {experiment.name}/{s.name} ...",
+                                                                   flush=True))
+        rows = result.rows()
+        for entry in result.failed:
+            print(f"  {entry.spec.name} failed: {entry.error}")
+        print(format_compare_table(experiment.name, rows, units_of(prepared.robot, prepared.path)))
+        summary = {**experiment_header(experiment, prepared.robot), "kind": "compare", "scalers": list(names),
+                   "reference": {"t_end": prepared.timelaw.t_end, "x_end": prepared.path.x_end},
+                   "velocity_leave_tol": VELOCITY_LEAVE_TOL, "runs": rows}
+        written = write_compare_outputs(stage, result, summary, figures=not args.no_figures,
+                                        recording=not args.no_recording)
+    print("  wrote " + ", ".join(str(folder / p.name) for p in written))
     return EXIT_RUNS_FAILED if result.failed else EXIT_OK
 
 
@@ -142,6 +150,13 @@ def _cmd_demo(args) -> int:
             return EXIT_OK
     print("not reached in 1e7 steps", file=sys.stderr)
     return EXIT_RUNS_FAILED
+
+
+def _cmd_list(args) -> int:
+    from atls.listing import listing
+
+    print(listing())
+    return EXIT_OK
 
 
 def _lazy(module: str):
@@ -218,16 +233,51 @@ def _parser() -> argparse.ArgumentParser:
     configure_parser(s)
     s.set_defaults(func=_lazy("atls.sweep.command"))
     _demo_parser(sub)
+    lst = sub.add_parser("list", help="list the built-in experiments and models, the scalers and the kinds",
+                         description="What this installation offers: built-in experiments and models, every "
+                         "scaler (plugins included, with their options and why any cannot load), the path "
+                         "and time-law kinds.")
+    lst.set_defaults(func=_cmd_list)
     return p
 
 
+def _terminate(signum, frame):
+    raise KeyboardInterrupt  # SIGTERM stops a command like Ctrl-C: nothing half-written is left
+
+
+_PYTHON_SHOWWARNING = warnings.showwarning
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """atls's own warnings as one line on stderr; others as Python shows them."""
+    from atls.errors import AtlsWarning
+
+    if issubclass(category, AtlsWarning):
+        print(f"atls: warning: {message}", file=sys.stderr)
+    else:
+        _PYTHON_SHOWWARNING(message, category, filename, lineno, file, line)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    import signal
+
+    shown, warnings.showwarning = warnings.showwarning, _show_warning
+
     args = _parser().parse_args(argv)
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGTERM, _terminate) if in_main_thread else None
     try:
         return args.func(args)
     except AtlsError as exc:
         print(f"atls: error: {exc}", file=sys.stderr)
         return exc.exit_status
+    except KeyboardInterrupt:
+        print(f"atls: interrupted ({args.command}); nothing of the unfinished work was kept", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    finally:
+        warnings.showwarning = shown
+        if in_main_thread:
+            signal.signal(signal.SIGTERM, old)
 
 
 if __name__ == "__main__":

@@ -221,6 +221,12 @@ class Comparison:
     def rows(self) -> list[dict[str, Any]]:
         return [e.row() for e in self.entries]
 
+    def frame(self):
+        """The rows as a pandas DataFrame indexed by the run's name."""
+        import pandas as pd
+
+        return pd.DataFrame(self.rows()).set_index("name")
+
 
 def run_name(scaler: str) -> str:
     """A run named after its scaler (a ``module:attribute`` reference made a portable name)."""
@@ -291,10 +297,11 @@ def compare(prepared: Prepared, names: Sequence[str] = DEFAULT_SCALERS, *,
     return Comparison(prepared, entries)
 
 
-def format_compare_table(experiment: str, rows: list[dict], unit: str = "joint units") -> str:
-    """The table ``atls compare`` prints: one line per scaler; ``unit`` is e_max's (m or rad)."""
-    head = ("scaler", f"e_max [{unit}]", "t_complete [s]", "delay [s]", "t/t_toppra", "tau sat [s]",
-            "qdot sat [s]", "tau excess", "qdot_d excess", "xdot>xdot+ (rel)", "us/cycle")
+def format_compare_table(experiment: str, rows: list[dict], units=None) -> str:
+    """The table ``atls compare`` prints: one line per scaler, in the robot's ``units`` (atls.units)."""
+    q, qdot, tau = (units.q, units.qdot, units.tau) if units is not None else ("q", "q/s", "tau")
+    head = ("scaler", f"e_max [{q}]", "t_complete [s]", "delay [s]", "t/t_toppra", "tau sat [s]",
+            "qdot sat [s]", f"tau excess [{tau}]", f"qdot_d excess [{qdot}]", "xdot>xdot+ (rel)", "us/cycle")
     lines = []
     for r in rows:
         if "error" in r:
@@ -307,7 +314,10 @@ def format_compare_table(experiment: str, rows: list[dict], unit: str = "joint u
             fmt(r.get("velocity_ref_excess"), ".3g"), fmt(r.get("velocity_bound_left_worst_rel"), ".3g"),
             fmt(r.get("compute_us_median"), ".1f"),
         ))
-    out = [render(f"{experiment}: compare", head, lines, left=1)]
+    out = [render(f"{experiment}: compare", head, lines, left=1),
+           "  tau excess / qdot_d excess: largest excess of the unsaturated torque command (8) over (6) / of "
+           "the reference joint velocity over (7); xdot>xdot+: largest excess of xdot over xdot+(x), relative; "
+           "us/cycle: median time of one sample() call"]
     notes = [f"{r['name']}: precomputed in {r['precompute_s']:.3f} s" for r in rows
              if r.get("precompute_s") is not None]
     if notes:

@@ -9,7 +9,9 @@ config raises :class:`ConfigError`, whose message names the file and the key
 (``paper.toml: path.x_end: must be a finite number, got inf``).
 
 Sections: ``[experiment]`` (name, description, duration, sample_time),
-``[robot]`` (model and optional limit overrides), ``[plant]`` (integrator,
+``[robot]`` (model: a built-in name, an MJCF or URDF file, or ``example-robot-data:<alias or
+path>``; optional limit overrides; for a URDF ``fixed_joints``, ``tool_frame``, ``effort``,
+``velocity``), ``[plant]`` (integrator,
 timestep, velocity_saturation), ``[controller]`` (kp, kv, torque_saturation),
 ``[path]``, ``[timelaw]``, one or more ``[[run]]`` tables (name, scaler,
 options, noise, mass_scale, friction_scale), and ``[sweep]`` (read by
@@ -31,7 +33,7 @@ from atls import data
 from atls.errors import ConfigError
 from atls.noise import NoiseSpec
 
-__all__ = ["ConfigError", "Experiment", "RunSpec", "KindSpec", "load_experiment", "parse_experiment",
+__all__ = ["ConfigError", "Experiment", "RunSpec", "KindSpec", "UrdfOptions", "load_experiment", "parse_experiment",
            "resolve_config", "check_name", "noise_spec", "INTEGRATORS", "MAX_SAMPLES", "NAME_PATTERN"]
 
 INTEGRATORS = ("RK4", "EULER", "IMPLICIT", "IMPLICITFAST")
@@ -67,10 +69,24 @@ class KindSpec:
 
 
 @dataclass(frozen=True)
+class UrdfOptions:
+    """The ``[robot]`` keys of a URDF model: the joints welded (at 0), the link of the tool
+    frame, and effort / velocity limits by joint name where the URDF has none."""
+
+    fixed_joints: tuple[str, ...] = ()
+    tool_frame: str | None = None
+    effort: tuple[tuple[str, float], ...] = ()
+    velocity: tuple[tuple[str, float], ...] = ()
+
+
+@dataclass(frozen=True)
 class Experiment:
     """One validated config.  Plain data: it pickles, so runs can go to worker processes.
 
-    ``model`` is the name of a built-in model or the absolute path of a model file.
+    ``model`` is a portable reference (a built-in model's name, ``example-robot-data:<alias>`` or
+    ``example-robot-data:<path under robots/>``) or the absolute path of an MJCF or URDF file;
+    ``limits`` the ``[robot]`` limit overrides (``tau_max`` ... one number per joint), ``urdf`` the
+    keys of a URDF model.
     """
 
     source: Path
@@ -90,6 +106,7 @@ class Experiment:
     timelaw: KindSpec
     runs: tuple[RunSpec, ...]
     raw: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
+    urdf: UrdfOptions = UrdfOptions()
 
     def run(self, name: str) -> RunSpec:
         for r in self.runs:
@@ -294,22 +311,55 @@ def _run(file: Path, i: int, table: Any) -> RunSpec:
 
 
 def _model_ref(file: Path, reader: _Reader) -> str:
-    """The model as a built-in name (portable: every machine has it) or an absolute file path."""
+    """The model as a portable reference (a built-in model's name, ``example-robot-data:<alias>`` or
+    ``example-robot-data:<path under robots/>``: every machine has them) or an absolute file path
+    (an MJCF file, or a URDF file when it ends in ``.urdf``).  Whether an ``example-robot-data:``
+    file is installed is for :func:`atls.prepare.prepare` to find out."""
+    from atls import robot_data
+
     text = reader.get("model", "str")
+    if text.startswith(robot_data.PREFIX):
+        problem = robot_data.reference_problem(text)
+        if problem:
+            raise reader.error("model", problem)
+        return text
     p = Path(text)
     builtin = data.model_file(text)
-    candidates = [p] if p.is_absolute() else [Path(file).parent / p]
-    for c in candidates:
-        if c.is_file():
-            c = c.resolve()
-            return c.stem if c.parent == data.models_dir().resolve() else str(c)
+    c = p if p.is_absolute() else Path(file).parent / p
+    if c.is_file():
+        c = c.resolve()
+        return c.stem if c.parent == data.models_dir().resolve() else str(c)
     if builtin is not None:
         return builtin.stem
+    hint = (f"; example-robot-data's {text} is {robot_data.PREFIX}{text}" if text in robot_data.ALIASES else "")
     raise reader.error("model", f"model {text!r} not found (looked beside the config and among the built-in "
-                       f"models: {', '.join(data.model_names())})")
+                       f"models: {', '.join(data.model_names())}){hint}")
 
 
-def _robot(file: Path, doc: dict) -> tuple[str, dict[str, tuple[float, ...]]]:
+def _urdf_options(rb: _Reader) -> UrdfOptions:
+    fixed: tuple[str, ...] = ()
+    if "fixed_joints" in rb.table:
+        rb.used.add("fixed_joints")
+        v = rb.table["fixed_joints"]
+        if not isinstance(v, list) or not all(isinstance(x, str) and x for x in v) or len(set(v)) != len(v):
+            raise rb.error("fixed_joints", f"must be a list of distinct joint names, got {v!r}")
+        fixed = tuple(v)
+    per_joint: dict[str, tuple[tuple[str, float], ...]] = {}
+    for k in ("effort", "velocity"):
+        if k in rb.table:
+            table = rb.get(k, "table")
+            if not table or any(not _finite_number(x) or x <= 0 for x in table.values()):
+                raise rb.error(k, f"must be a table of joint names to numbers > 0, like {{ joint1 = 10.0 }}, "
+                               f"got {table!r}")
+            per_joint[k] = tuple((name, float(x)) for name, x in table.items())
+    return UrdfOptions(fixed, rb.get("tool_frame", "str", None), per_joint.get("effort", ()),
+                       per_joint.get("velocity", ()))
+
+
+def _robot(file: Path, doc: dict) -> tuple[str, dict[str, tuple[float, ...]], UrdfOptions]:
+    """The model reference, the limit overrides (one number per joint) and a URDF model's own keys."""
+    from atls import robot_data
+
     rb = _section(file, doc, "robot")
     model = _model_ref(file, rb)
     limits: dict[str, tuple[float, ...]] = {}
@@ -322,8 +372,12 @@ def _robot(file: Path, doc: dict) -> tuple[str, dict[str, tuple[float, ...]]]:
             if any(x >= 0 for x in v):
                 raise rb.error(k, f"every entry must be < 0, got {list(v)}")
             limits[k] = v
+    urdf = _urdf_options(rb)
+    urdf_only = [k for k in ("fixed_joints", "tool_frame", "effort", "velocity") if k in rb.table]
+    if urdf_only and not robot_data.is_urdf_reference(model):
+        raise rb.error(urdf_only[0], f"applies to URDF models only; {rb.table['model']!r} is an MJCF model")
     rb.done()
-    return model, limits
+    return model, limits, urdf
 
 
 def _plant(file: Path, doc: dict) -> tuple[str | None, float | None, bool]:
@@ -379,7 +433,7 @@ def parse_experiment(file: Path | str, doc: dict) -> Experiment:
     if duration / sample_time > MAX_SAMPLES:
         raise ex.error("duration", f"{duration} s at {sample_time} s per sample is more than {MAX_SAMPLES:.0e} "
                        "samples (the log is kept in memory)")
-    model, limits = _robot(file, doc)
+    model, limits, urdf = _robot(file, doc)
     integrator, timestep, velocity_saturation = _plant(file, doc)
     kp, kv, torque_saturation = _controller(file, doc)
     path = _kind(file, _section(file, doc, "path"), paths.KINDS)
@@ -389,6 +443,7 @@ def parse_experiment(file: Path | str, doc: dict) -> Experiment:
         duration=duration, sample_time=sample_time, model=model, limits=limits, integrator=integrator,
         timestep=timestep, velocity_saturation=velocity_saturation, kp=kp, kv=kv,
         torque_saturation=torque_saturation, path=path, timelaw=timelaw, runs=_runs(file, doc), raw=doc,
+        urdf=urdf,
     )
 
 

@@ -25,7 +25,7 @@ from pathlib import Path
 __all__ = [
     "AtlsError", "ConfigError", "ModelError", "UsageError", "OutputExists", "WriteError",
     "EXIT_OK", "EXIT_EXISTS", "EXIT_CONFIG", "EXIT_RUNS_FAILED", "EXIT_WRITE", "EXIT_INTERRUPTED",
-    "EXIT_STATUSES", "last_line",
+    "EXIT_STATUSES", "last_line", "AtlsWarning", "GainWarning",
 ]
 
 EXIT_OK = 0
@@ -82,6 +82,15 @@ class WriteError(AtlsError, OSError):
     def __init__(self, file: Path | str, reason: str) -> None:
         self.file, self.reason = str(file), reason
         super().__init__(f"{file}: cannot write: {reason}")
+
+
+class AtlsWarning(UserWarning):
+    """Something a user should know that does not stop the work (the command prints it as one
+    line ``atls: warning: ...`` on stderr)."""
+
+
+class GainWarning(AtlsWarning):
+    """Controller gains that make the sampled computed-torque loop unstable or badly damped."""
 
 
 def last_line(exc: BaseException) -> str:

@@ -35,7 +35,7 @@ from atls.display import display_limit, has_bounds
 from atls.outputs import atomic_path
 from atls.units import units_of
 
-__all__ = ["paper_figures", "FIGURE_FILES", "select_runs"]
+__all__ = ["paper_figures", "make_paper_figures", "FIGURE_FILES", "select_runs"]
 
 FIGURE_FILES = {
     "fig5": "fig5_no_filter.png",
@@ -136,7 +136,8 @@ def _torques(ax, result, setup, u: _Units, title: str | None = None) -> None:
                 ls=_JOINT_STYLES[i % len(_JOINT_STYLES)], lw=1.2, label=u.joint("τ", i))
     _bound_lines(ax, lim.tau_min, lim.tau_max, "bounds (6)")
     _margin_ylim(ax, [log.tau_cmd, lim.tau_min, lim.tau_max])
-    ax.set_ylabel(f"joint torque [{u.tau}]")
+    # the paper's torque plots show the controller's command (8), before the saturation (6)
+    ax.set_ylabel(f"commanded torque (8) [{u.tau}]\n(before saturation)", fontsize=9)
     if title:
         ax.set_title(title, fontsize=10)
     _legend(ax)
@@ -315,26 +316,26 @@ def _save(fig: Figure, final: Path) -> Path:
     return final
 
 
-def paper_figures(out_dir: str | Path, results: Sequence, setup) -> list[Path]:
-    """Write the paper's Figs. 5-9 that ``results`` allow into ``out_dir``; return the files written.
+def make_paper_figures(results: Sequence, setup) -> dict[str, Figure]:
+    """The paper's Figs. 5-9 that ``results`` allow, as matplotlib figures keyed ``fig5`` ... ``fig9``.
 
     ``results`` are :class:`atls.run.RunResult`, ``setup`` the experiment's
-    :class:`atls.run.Setup`.  Runs are picked by scaler and noise (see
-    :func:`select_runs`); a figure whose runs are absent is skipped.
+    :class:`atls.prepare.Prepared`.  Runs are picked by scaler and noise (see
+    :func:`select_runs`); a figure whose runs are absent is left out.
     """
-    out_dir = Path(out_dir)
     runs = select_runs(results)
     u = _Units(setup)
-    plans: list[tuple[str, Callable[[], Figure] | None]] = []
     nf, f, nfn, fn = runs["no_filter"], runs["filter"], runs["no_filter_noise"], runs["filter_noise"]
-    plans.append(("fig5", (lambda: _fig5(nf, setup, u)) if nf is not None else None))
-    plans.append(("fig6", (lambda: _fig6(f, setup, u)) if f is not None and has_bounds(f.log) else None))
-    plans.append(("fig7", (lambda: _fig7(f, setup, u)) if f is not None else None))
-    plans.append(("fig8", (lambda: _fig8(nfn, fn, setup, u)) if nfn is not None and fn is not None else None))
-    plans.append(("fig9", (lambda: _fig9(fn, setup, u)) if fn is not None and has_bounds(fn.log) else None))
-    written = []
-    for key, make in plans:
-        if make is None:
-            continue
-        written.append(_save(make(), out_dir / FIGURE_FILES[key]))
-    return written
+    plans: list[tuple[str, Callable[[], Figure] | None]] = [
+        ("fig5", (lambda: _fig5(nf, setup, u)) if nf is not None else None),
+        ("fig6", (lambda: _fig6(f, setup, u)) if f is not None and has_bounds(f.log) else None),
+        ("fig7", (lambda: _fig7(f, setup, u)) if f is not None else None),
+        ("fig8", (lambda: _fig8(nfn, fn, setup, u)) if nfn is not None and fn is not None else None),
+        ("fig9", (lambda: _fig9(fn, setup, u)) if fn is not None and has_bounds(fn.log) else None),
+    ]
+    return {key: make() for key, make in plans if make is not None}
+
+
+def paper_figures(out_dir: str | Path, results: Sequence, setup) -> list[Path]:
+    """Write the figures of :func:`make_paper_figures` into ``out_dir`` (PNG); return the files."""
+    return [_save(fig, Path(out_dir) / FIGURE_FILES[key]) for key, fig in make_paper_figures(results, setup).items()]

@@ -66,6 +66,18 @@ class Log:
         """The rows written (a view)."""
         return self.table[: self.length]
 
+    def frame(self, joint_names=None):
+        """The rows written as a pandas DataFrame: the path signals, then one column per joint and
+        vector (``q[<joint>]``, ...; joints numbered when ``joint_names`` is not given)."""
+        import pandas as pd
+
+        names = list(joint_names) if joint_names is not None else [str(j) for j in range(self.n)]
+        cols = list(SCALARS) + [f"{v}[{j}]" for v in VECTORS for j in names]
+        df = pd.DataFrame(self.signals(), columns=cols)
+        df["infeasible"] = df["infeasible"] > 0.0
+        df["vel_clipped"] = self.vel_clipped
+        return df
+
     def __getattr__(self, name: str) -> np.ndarray:
         # reached only for names that are not attributes: the signals
         columns = self.__dict__.get("_columns")

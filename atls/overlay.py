@@ -28,7 +28,8 @@ def overlay_figure(final: Path, results: Sequence, prepared) -> Path:
     g = np.zeros((3, prepared.path.n))
     top = 0.0
     first = results[0].log
-    axes[0].plot(first.t, first.r, color="k", ls="--", lw=1.4, label="r(t) (nominal)")
+    # r(t) drawn above the runs (zorder): where a run follows r exactly, r stays visible
+    axes[0].plot(first.t, first.r, color="k", ls="--", lw=1.4, label="r(t) (nominal)", zorder=10)
     for i, res in enumerate(results):
         log, c = res.log, f"C{i % 10}"
         lw = max(2.6 - 0.3 * i, 0.9)  # earlier runs thicker: coinciding curves stay visible

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,7 +34,7 @@ import numpy as np
 
 from atls import data, scalers
 from atls.config import Experiment, KindSpec, RunSpec
-from atls.errors import ConfigError, ModelError, last_line
+from atls.errors import ConfigError, GainWarning, ModelError, last_line
 from atls.paths import KINDS as PATH_KINDS
 from atls.paths import Path as PathCurve
 from atls.robots import InverseDynamics, LimitsError, Robot, load_robot
@@ -61,6 +62,8 @@ class Prepared:
     path: PathCurve
     timelaw: TimeLaw
     _built: dict[tuple, BuiltScaler] = field(default_factory=dict, repr=False)
+    warnings: list[str] = field(default_factory=list)
+    """What the checks found that does not stop the runs (unstable or badly damped gains)."""
 
     @property
     def n_samples(self) -> int:
@@ -95,23 +98,64 @@ class Prepared:
     def variant(self, experiment: Experiment) -> "Prepared":
         """The same robot, path and time-law for ``experiment`` (other gains or runs; the same
         model, limits, path and time-law), sharing the scalers built so far."""
-        return Prepared(experiment, self.robot, self.path, self.timelaw, self._built)
+        return Prepared(experiment, self.robot, self.path, self.timelaw, self._built, self.warnings)
 
 
 def model_path(ref: str) -> Path:
-    """The file of a model reference (a built-in model's name, or a path)."""
+    """The file of a model reference: a built-in model's name, ``example-robot-data:...`` (the
+    installed URDF; :class:`FileNotFoundError` where it is not installed), or a path."""
+    from atls import robot_data
+
+    if ref.startswith(robot_data.PREFIX):
+        return robot_data.resolve(ref)[0]
     builtin = data.model_file(ref)
     return builtin if builtin is not None and not Path(ref).is_file() else Path(ref)
 
 
+def _load_arguments(e: Experiment) -> tuple[Path, dict[str, Any]]:
+    """The model file and the keyword arguments of :func:`~atls.robots.load_robot` for ``e``: its
+    limit overrides, its plant options and, for a URDF, the welds and the tool frame (an alias's own
+    first, then the config's) and the effort / velocity overrides by joint name."""
+    from atls import robot_data
+
+    path = model_path(e.model)
+    kwargs: dict[str, Any] = {k: list(v) for k, v in e.limits.items()}
+    kwargs.update(timestep=e.timestep, integrator=e.integrator)
+    if robot_data.is_urdf_reference(e.model):
+        alias = robot_data.resolve(e.model)[1] if e.model.startswith(robot_data.PREFIX) else None
+        welded = alias.fixed_joints if alias else ()
+        kwargs["fixed_joints"] = welded + tuple(j for j in e.urdf.fixed_joints if j not in welded)
+        kwargs["tool_frame"] = e.urdf.tool_frame or (alias.tool_frame if alias else None)
+        for k, given in (("effort", e.urdf.effort), ("velocity", e.urdf.velocity)):
+            if given:
+                kwargs[k] = dict(given)
+    return path, kwargs
+
+
 def load_experiment_robot(e: Experiment) -> Robot:
-    """The robot of ``e`` with its limit overrides, checked; errors name ``robot.*`` keys."""
+    """The robot of ``e`` with its limit overrides, checked; errors name ``robot.*`` keys.
+
+    Loading checks the model itself (:func:`atls.robots.load_robot`): a model whose actuators are
+    not plain torque motors, or that MuJoCo and Pinocchio read differently, is a
+    :class:`ModelError` on ``robot.model``; ``robot.consistency`` holds how far they differ.
+    """
+    from atls.model_checks import ActuatorError, ModelMismatchError
+    from atls.urdf import UrdfError
+
     file = e.source
     try:
-        robot = load_robot(model_path(e.model), **{k: list(v) for k, v in e.limits.items()},
-                           timestep=e.timestep, integrator=e.integrator)
+        path, kwargs = _load_arguments(e)
+    except (OSError, ValueError) as exc:  # an example-robot-data file that is not installed
+        raise ModelError(file, "robot.model", f"cannot load {e.model}: {last_line(exc)}") from None
+    try:
+        robot = load_robot(path, **kwargs)
     except LimitsError as exc:
         raise ConfigError(file, f"robot.{exc.key}", exc.message) from None
+    except UrdfError as exc:
+        error = ModelError if exc.key == "model" else ConfigError
+        raise error(file, f"robot.{exc.key}", last_line(exc)) from None
+    except (ActuatorError, ModelMismatchError) as exc:
+        raise ModelError(file, "robot.model", f"{path}: {last_line(exc)}") from None
     except Exception as exc:  # MuJoCo's and Pinocchio's parse errors alike
         raise ModelError(file, "robot.model", f"cannot load {e.model}: {last_line(exc)}") from None
     n = robot.n
@@ -182,6 +226,23 @@ def _check_timelaw(file: Path, path: PathCurve, tl: TimeLaw) -> None:
         raise ConfigError(file, "timelaw", f"its end time must be finite and >= 0, got {tl.t_end}")
 
 
+def _check_gains(e: Experiment, robot: Robot, path: PathCurve) -> list[str]:
+    """Warn (:class:`GainWarning`) when the sampled loop of (8) is unstable or badly damped somewhere."""
+    from atls.gains import MIN_DAMPING, check_gains
+
+    loop = check_gains(InverseDynamics(robot), path, e.kp, e.kv, e.sample_time)
+    if not (loop.unstable or loop.badly_damped):
+        return []
+    joint = robot.joint_names[loop.joint]
+    what = (f"is unstable (pole of modulus {loop.radius:.3g})" if loop.unstable else
+            f"is badly damped (damping ratio {loop.damping:.2g} < {MIN_DAMPING})")
+    msg = (f"{e.source}: controller.kp/controller.kv: the sampled computed-torque loop (8) at "
+           f"T = {e.sample_time:g} s {what} at x = {loop.x:.4g} of the path, mostly in joint {joint}: "
+           "its inertia is too small for these gains at this rate; lower controller.kv (and kp) for that joint")
+    warnings.warn(msg, GainWarning, stacklevel=3)
+    return [msg]
+
+
 def _build_scalers(prepared: Prepared) -> None:
     """Every run's scaler, so that one that cannot run this experiment is a config error naming the
     run, not a failure in the middle of it."""
@@ -211,6 +272,7 @@ def prepare(experiment: Experiment, *, build_scalers: bool = True) -> Prepared:
     timelaw = build_kind(file, "timelaw", TIMELAW_KINDS, experiment.timelaw)
     _check_timelaw(file, path, timelaw)
     prepared = Prepared(experiment, robot, path, timelaw)
+    prepared.warnings = _check_gains(experiment, robot, path)
     if build_scalers:
         _build_scalers(prepared)
     return prepared

@@ -22,14 +22,15 @@ DISTRIBUTIONS = ("atls", "mujoco", "pin", "numpy", "scipy", "rerun-sdk", "ruckig
 
 def config_hash(experiment) -> str:
     """A fingerprint of the experiment: its config but the ``[sweep]``/``[expected]`` sections,
-    and the model file's bytes (16 hex digits)."""
+    and the model file's bytes (16 hex digits): the MJCF file, or the URDF of a URDF model (a
+    file or an ``example-robot-data:`` reference; left out where it is not installed)."""
     from atls.prepare import model_path
 
     doc = {k: v for k, v in experiment.raw.items() if k not in ("sweep", "expected")}
     if not doc:  # built in Python, not from a document: the validated data
         doc = {"experiment": repr(experiment.replace(source=Path(), raw={}))}
     h = hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode())
-    with contextlib.suppress(OSError):
+    with contextlib.suppress(OSError, ValueError):
         h.update(model_path(experiment.model).read_bytes())
     return h.hexdigest()[:16]
 

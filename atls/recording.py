@@ -30,19 +30,27 @@ temporary name beside ``rrd_path``, flushed and closed, and only then moved into
 
 from __future__ import annotations
 
+import contextlib
 import uuid
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
-import mujoco
-import numpy as np
-import rerun as rr
-import rerun.blueprint as rrb
-from rerun.error_utils import RerunWarning
+import os
+
+# Rerun's own logger would print a write failure as several coloured lines; atls reports it
+# as one WriteError naming the file (set RUST_LOG to see Rerun's messages).
+os.environ.setdefault("RUST_LOG", "off")
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+import rerun as rr  # noqa: E402
+import rerun.blueprint as rrb  # noqa: E402
+from rerun.error_utils import RerunWarning  # noqa: E402
 
 from atls.display import display_clip, has_bounds
+from atls.errors import WriteError, last_line
 from atls.robot_view import body_entities, body_poses, log_robot_geometry, moving_bodies, site_positions, tool_site, visual_model
 from atls.metrics import TORQUE_TOL
 from atls.outputs import atomic_path
@@ -330,6 +338,16 @@ def build_blueprint(run_names: Sequence[str], with_plane: bool = True) -> rrb.Bl
 # --- the experiment ---------------------------------------------------------------------
 
 
+def _write_failure(tmp: Path, exc: Exception) -> str:
+    """Why Rerun could not write ``tmp``, in words: a full disk when there is no room left."""
+    import shutil
+
+    with contextlib.suppress(OSError):
+        if shutil.disk_usage(tmp.parent).free < 1 << 20:
+            return "No space left on device"
+    return f"the recording could not be written ({last_line(exc)})"
+
+
 def record_experiment(rrd_path: str | Path, experiment_name: str, results: Sequence, setup, *,
                       plane: PlaneProjection | None | str = "joints") -> None:
     """Write every run of ``results`` into one ``.rrd`` file at ``rrd_path``, atomically.
@@ -361,6 +379,8 @@ def record_experiment(rrd_path: str | Path, experiment_name: str, results: Seque
             for result in results:
                 _record_run(rec, result, setup, proj)
             rec.flush()
+        except RuntimeError as exc:  # Rerun's file writer stops on a write error ("shut down prematurely")
+            raise WriteError(rrd_path, _write_failure(tmp, exc)) from None
         finally:
             rec.disconnect()
         if not tmp.stat().st_size:

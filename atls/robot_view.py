@@ -1,7 +1,8 @@
 """The robot in 3D for the recording: one entity per MuJoCo body, its geoms, its poses over time.
 
-MuJoCo quaternions are (w, x, y, z); Rerun wants (x, y, z, w).  A model that names
-its source URDF gets the URDF's meshes (found in the installed package) for drawing.
+MuJoCo quaternions are (w, x, y, z); Rerun wants (x, y, z, w).  A robot loaded from a
+URDF, or a model that names its source URDF, gets the URDF's meshes (found in the
+installed package) for drawing.
 """
 
 from __future__ import annotations
@@ -72,14 +73,28 @@ def _geom_archetype(m: mujoco.MjModel, g: int):
     return None  # plane, height field, SDF
 
 
+def _log_links(rec: rr.RecordingStream, root: str, m: mujoco.MjModel, bodies: list[str]) -> None:
+    """A stick figure for a model with nothing to draw on its moving bodies (a URDF whose meshes
+    MuJoCo cannot decode): a segment from each body to each of its children."""
+    for b in range(1, m.nbody):
+        if np.linalg.norm(m.body_pos[b]) > 1e-9:
+            rec.log(f"{root}/{bodies[int(m.body_parentid[b])]}/link_to_{bodies[b]}",
+                    rr.LineStrips3D([[[0.0, 0.0, 0.0], m.body_pos[b].tolist()]], radii=[0.015],
+                                    colors=[[180, 180, 190]]), static=True)
+
+
 def log_robot_geometry(rec: rr.RecordingStream, root: str, m: mujoco.MjModel, bodies: list[str]) -> None:
+    """Each geom under its body's entity, static (a stick figure where no moving body has one)."""
     rec.log(root, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     taken: set[str] = set()
+    moving = set(moving_bodies(m))
+    drawn_moving = False
     for g in range(m.ngeom):
         arch = _geom_archetype(m, g)
         if arch is None:
             continue
         b = int(m.geom_bodyid[g])
+        drawn_moving = drawn_moving or b in moving
         name = _name(m, mujoco.mjtObj.mjOBJ_GEOM, g, f"geom{g}")
         path = f"{root}/{bodies[b]}/{name}"
         if path in taken:
@@ -88,6 +103,8 @@ def log_robot_geometry(rec: rr.RecordingStream, root: str, m: mujoco.MjModel, bo
         rec.log(path, rr.Transform3D(translation=m.geom_pos[g], quaternion=_wxyz_to_xyzw(m.geom_quat[g])),
                 static=True)
         rec.log(path, arch, static=True)
+    if not drawn_moving:
+        _log_links(rec, root, m, bodies)
 
 
 def body_poses(m: mujoco.MjModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -126,15 +143,25 @@ def site_positions(m: mujoco.MjModel, site: int, q: np.ndarray) -> np.ndarray:
 
 
 def visual_model(setup) -> mujoco.MjModel:
-    """The model drawn in 3D: the plant's, plus the URDF's meshes for a model generated
-    from example-robot-data (they are looked up in the installed package now)."""
+    """The model drawn in 3D (``setup.robot``'s): a robot loaded from a URDF is its URDF again with
+    the meshes (found in the installed package or beside the URDF; the same bodies and joints as
+    the plant); a model generated from example-robot-data gets the URDF's meshes added; any other
+    model is drawn as it is.  Where the meshes cannot be found, the plant's model is drawn."""
     from atls.arms import URDF_TEXT, add_visual_meshes
+    from atls.urdf_robot import visual_model as urdf_visual_model
 
-    m = setup.robot.mj_model
+    robot = setup.robot
+    m = robot.mj_model
+    source = getattr(robot, "urdf", None)
+    if source is not None:
+        try:
+            return urdf_visual_model(source.path, source.fixed_joints, source.tool_frame)
+        except (OSError, ValueError):
+            return m
     names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_TEXT, i) for i in range(m.ntext)]
     if URDF_TEXT not in names:
         return m
-    spec = mujoco.MjSpec.from_file(str(setup.robot.model_path))
+    spec = mujoco.MjSpec.from_file(str(robot.model_path))
     try:
         add_visual_meshes(spec)
     except (OSError, ValueError):

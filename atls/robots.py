@@ -1,4 +1,11 @@
-"""Robots: one model file, loaded by MuJoCo (the plant) and by Pinocchio (the KBE).
+"""Robots: one model, loaded by MuJoCo (the plant) and by Pinocchio (the KBE), checked to agree.
+
+The model is an MJCF file (both libraries read the file) or a URDF file (MuJoCo's
+model is built from it at load time by :mod:`atls.urdf_robot`, Pinocchio reads
+the same welded text).  Every model passes :func:`atls.model_checks.check_torque_motors`
+(one plain torque motor per joint) and :func:`atls.model_checks.check_consistency`
+(the two libraries' mass matrices and bias terms agree at random states; the
+result is ``robot.consistency``).
 
 The dynamics of eq. (5), ``tau = H(q) qddot + c(q, qdot) + F qdot + g(q)``, come
 from Pinocchio's RNEA plus the viscous friction ``F`` read from the model's
@@ -8,6 +15,7 @@ joint damping (RNEA itself ignores damping).
 from __future__ import annotations
 
 import copy
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -15,7 +23,17 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-__all__ = ["Limits", "LimitsError", "Robot", "InverseDynamics", "load_robot", "VELOCITY_LIMIT_NUMERIC", "CLOCK_SENSOR"]
+from atls import urdf_robot
+from atls.model_checks import (
+    Consistency,
+    ModelMismatchError,
+    check_consistency,
+    check_torque_motors,
+)
+from atls.urdf import Overrides
+
+__all__ = ["Limits", "LimitsError", "Robot", "UrdfSource", "InverseDynamics", "load_robot", "VELOCITY_LIMIT_NUMERIC",
+           "CLOCK_SENSOR"]
 
 VELOCITY_LIMIT_NUMERIC = "atls_velocity_limit"
 """Name of the MJCF ``<custom><numeric>`` holding the joint velocity bounds."""
@@ -26,7 +44,8 @@ the real state at the start of a step from the intermediate RK4 stages."""
 
 
 class LimitsError(ValueError):
-    """A limit given to :func:`load_robot` that does not fit the model; ``key`` names the argument."""
+    """An argument of :func:`load_robot` (a limit, a URDF-only option) that does not fit the model;
+    ``key`` names the argument."""
 
     def __init__(self, key: str, message: str) -> None:
         self.key, self.message = key, message
@@ -62,12 +81,22 @@ class Limits:
         return out
 
 
+@dataclass(frozen=True)
+class UrdfSource:
+    """How a robot was built from a URDF (what drawing it with its meshes needs again)."""
+
+    path: Path
+    fixed_joints: tuple[str, ...] = ()
+    tool_frame: str | None = None
+
+
 @dataclass
 class Robot:
     """A robot as both libraries see it, with its limits.
 
     ``mj_model`` is the plant (with the clock sensor added); ``pin_model`` is
-    built from the same file.  Joints are in the same order in both.
+    built from the same file (the same welded URDF text).  Joints are in the same
+    order in both.
     """
 
     name: str
@@ -79,6 +108,13 @@ class Robot:
     joint_names: tuple[str, ...]
     clock_adr: int
     extras: dict = field(default_factory=dict)
+    consistency: Consistency | None = None
+    """How far MuJoCo and Pinocchio differ at load (``consistency.rel`` the largest relative
+    difference); ``None`` for a robot not loaded by :func:`load_robot`."""
+    urdf: UrdfSource | None = None
+    """The URDF a robot was built from at load time (``None`` for an MJCF model)."""
+    notes: tuple[str, ...] = ()
+    """What loading changed or dropped (Coulomb friction, continuous joints, ...)."""
 
     @property
     def n(self) -> int:
@@ -165,14 +201,15 @@ def _velocity_limits_from_mujoco(m: mujoco.MjModel) -> np.ndarray:
     return np.full(m.njnt, np.nan)
 
 
-def _set_motor_ranges(spec: mujoco.MjSpec, tau_min: np.ndarray, tau_max: np.ndarray) -> None:
+def _set_motor_ranges(spec: mujoco.MjSpec, names: Sequence[str], tau_min: np.ndarray, tau_max: np.ndarray) -> None:
     """Torque bounds given by the config become the motors' ranges too, so that the
-    plant can apply every torque the controller may command (and no more)."""
-    joints = [j.name for j in spec.joints]
+    plant can apply every torque the controller may command (and no more).
+    ``names`` are the joints in the compiled model's order (that of the bounds)."""
+    names = list(names)
     for a in spec.actuators:
-        if a.trntype != mujoco.mjtTrn.mjTRN_JOINT or a.target not in joints:
+        if a.trntype != mujoco.mjtTrn.mjTRN_JOINT or a.target not in names:
             continue
-        j = joints.index(a.target)
+        j = names.index(a.target)
         gear = float(a.gear[0]) or 1.0
         gain = float(a.gainprm[0]) if a.gaintype == mujoco.mjtGain.mjGAIN_FIXED else 1.0
         force = sorted([tau_min[j] / gear, tau_max[j] / gear])
@@ -180,8 +217,10 @@ def _set_motor_ranges(spec: mujoco.MjSpec, tau_min: np.ndarray, tau_max: np.ndar
         a.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
         a.ctrlrange = sorted([force[0] / (gain or 1.0), force[1] / (gain or 1.0)])
         a.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-    for j, joint in enumerate(spec.joints):
-        if joint.actfrclimited == mujoco.mjtLimited.mjLIMITED_TRUE or np.any(joint.actfrcrange):
+    for joint in spec.joints:
+        if joint.name in names and (joint.actfrclimited == mujoco.mjtLimited.mjLIMITED_TRUE
+                                    or np.any(joint.actfrcrange)):
+            j = names.index(joint.name)
             joint.actfrcrange = [tau_min[j], tau_max[j]]
 
 
@@ -191,57 +230,115 @@ def _add_clock(spec: mujoco.MjSpec) -> None:
     sensor.name = CLOCK_SENSOR
 
 
+def _is_urdf(path: Path) -> bool:
+    return path.suffix.lower() == ".urdf"
+
+
+@dataclass
+class _Source:
+    """The uncompiled plant, the KBE model and what the source gives besides (before the checks)."""
+
+    spec: mujoco.MjSpec
+    pin_model: pin.Model
+    velocity: dict[str, float] | None
+    """Velocity bounds by joint name (URDF); ``None``: the MJCF's numeric."""
+    notes: list[str]
+    urdf: UrdfSource | None = None
+
+
+def _mjcf_source(path: Path, urdf_args: dict) -> _Source:
+    given = [k for k, v in urdf_args.items() if v is not None and (not hasattr(v, "__len__") or len(v) > 0)]
+    if given:
+        raise LimitsError(given[0], f"applies to URDF models only; {path.name} is an MJCF file")
+    return _Source(mujoco.MjSpec.from_file(str(path)), pin.buildModelFromMJCF(str(path)), None, [])
+
+
+def _urdf_source(path: Path, fixed_joints: Sequence[str], tool_frame: str | None, effort: Overrides,
+                 velocity: Overrides) -> _Source:
+    models = urdf_robot.build(path, fixed_joints=fixed_joints, tool_frame=tool_frame, effort=effort,
+                              velocity=velocity)
+    source = UrdfSource(path, tuple(fixed_joints), tool_frame or None)
+    return _Source(models.spec, models.pin_model, models.velocity, models.notes, source)
+
+
+def _joint_names(m: mujoco.MjModel) -> tuple[str, ...]:
+    return tuple(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(m.njnt))
+
+
+def _limits(m: mujoco.MjModel, velocity: dict[str, float] | None, given: dict[str, Sequence[float] | None]) -> Limits:
+    """The model's limits (motor ranges; the velocity numeric or the URDF's), overridden by ``given``;
+    a missing lower bound is the negated upper one."""
+    names = _joint_names(m)
+    for key, v in given.items():  # before anything indexes them
+        if v is not None and len(v) != len(names):
+            raise LimitsError(key, f"has {len(v)} entries, the model has {len(names)} joints")
+    lo, hi = _joint_limits_from_mujoco(m)
+    vmax = np.array([velocity[n] for n in names]) if velocity is not None else _velocity_limits_from_mujoco(m)
+    tau_max, tau_min, qdot_max, qdot_min = (given[k] for k in ("tau_max", "tau_min", "qdot_max", "qdot_min"))
+    tmax = np.asarray(tau_max, dtype=float) if tau_max is not None else hi
+    tmin = np.asarray(tau_min, dtype=float) if tau_min is not None else (lo if tau_max is None else -tmax)
+    vmx = np.asarray(qdot_max, dtype=float) if qdot_max is not None else vmax
+    vmn = np.asarray(qdot_min, dtype=float) if qdot_min is not None else -vmx
+    return Limits(tmin.copy(), tmax.copy(), vmn.copy(), vmx.copy())
+
+
 def load_robot(
     model_path: str | Path,
     *,
-    tau_max: np.ndarray | None = None,
-    tau_min: np.ndarray | None = None,
-    qdot_max: np.ndarray | None = None,
-    qdot_min: np.ndarray | None = None,
+    tau_max: Sequence[float] | None = None,
+    tau_min: Sequence[float] | None = None,
+    qdot_max: Sequence[float] | None = None,
+    qdot_min: Sequence[float] | None = None,
     timestep: float | None = None,
     integrator: str | None = None,
+    fixed_joints: Sequence[str] = (),
+    tool_frame: str | None = None,
+    effort: Overrides = None,
+    velocity: Overrides = None,
 ) -> Robot:
-    """Load an MJCF model into MuJoCo and Pinocchio.
+    """Load an MJCF or URDF (``.urdf``) model into MuJoCo and Pinocchio, and check both.
 
-    Limits come from the model (actuator ranges; the ``atls_velocity_limit``
-    numeric); any given argument overrides them.  A missing lower bound is the
-    negated upper one.  The caller checks ``robot.limits.problems()``.
+    Limits come from the model (actuator ranges and the ``atls_velocity_limit``
+    numeric; a URDF's ``<limit>``); any given ``tau_*`` / ``qdot_*`` overrides them
+    and a missing lower bound is the negated upper one.  The caller checks
+    ``robot.limits.problems()``.  URDF only: ``fixed_joints`` are welded at 0,
+    ``tool_frame`` is the link of the ``tool`` site and frame, ``effort`` /
+    ``velocity`` replace the URDF's limits (a mapping joint name -> value).
+
+    Raises :class:`LimitsError` or :class:`~atls.urdf.UrdfError` (their ``key`` names
+    the argument), :class:`~atls.model_checks.ActuatorError` for actuators that are
+    not plain torque motors, :class:`~atls.model_checks.ModelMismatchError` where the
+    libraries disagree, and the libraries' own errors for files they cannot read.
     """
     path = Path(model_path)
-    spec = mujoco.MjSpec.from_file(str(path))
+    if _is_urdf(path):
+        source = _urdf_source(path, fixed_joints, tool_frame, effort, velocity)
+    else:
+        source = _mjcf_source(path, {"fixed_joints": fixed_joints, "tool_frame": tool_frame, "effort": effort,
+                                     "velocity": velocity})
+    spec = source.spec
     _add_clock(spec)
     if timestep is not None:
         spec.option.timestep = timestep
     if integrator is not None:
         spec.option.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{integrator.upper()}")
     mj_model = spec.compile()
-    pin_model = pin.buildModelFromMJCF(str(path))
-    # Pinocchio's MJCF reader ignores <option gravity>.
+    pin_model = source.pin_model
+    # Pinocchio's MJCF reader ignores <option gravity>; a URDF has none.
     pin_model.gravity = pin.Motion(np.asarray(mj_model.opt.gravity, dtype=float), np.zeros(3))
-
-    names = tuple(mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(mj_model.njnt))
+    names = _joint_names(mj_model)
     pin_names = tuple(pin_model.names[1:])
     if names != pin_names:
-        raise ValueError(f"{path}: MuJoCo joints {names} and Pinocchio joints {pin_names} differ")
+        raise ModelMismatchError(f"{path}: MuJoCo joints {names} and Pinocchio joints {pin_names} differ")
     if mj_model.nq != mj_model.nv or pin_model.nq != pin_model.nv:
-        raise ValueError(f"{path}: only 1-DoF joints (hinge, slide) are supported")
-
+        raise ModelMismatchError(f"{path}: only 1-DoF joints (hinge, slide) are supported")
     given = {"tau_max": tau_max, "tau_min": tau_min, "qdot_max": qdot_max, "qdot_min": qdot_min}
-    for key, v in given.items():  # before anything indexes them
-        if v is not None and len(v) != len(names):
-            raise LimitsError(key, f"has {len(v)} entries, the model has {len(names)} joints")
-    lo, hi = _joint_limits_from_mujoco(mj_model)
-    vmax = _velocity_limits_from_mujoco(mj_model)
-    tmax = np.asarray(tau_max, dtype=float) if tau_max is not None else hi
-    tmin = np.asarray(tau_min, dtype=float) if tau_min is not None else (
-        lo if tau_max is None else -tmax
-    )
-    vmx = np.asarray(qdot_max, dtype=float) if qdot_max is not None else vmax
-    vmn = np.asarray(qdot_min, dtype=float) if qdot_min is not None else -vmx
-    limits = Limits(tmin.copy(), tmax.copy(), vmn.copy(), vmx.copy())
+    limits = _limits(mj_model, source.velocity, given)
     if (tau_max is not None or tau_min is not None) and not limits.problems():
-        _set_motor_ranges(spec, limits.tau_min, limits.tau_max)
+        _set_motor_ranges(spec, names, limits.tau_min, limits.tau_max)
         mj_model = spec.compile()
+    check_torque_motors(mj_model)
+    consistency = check_consistency(mj_model, pin_model, velocity=limits.qdot_max)
     clock = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_SENSOR, CLOCK_SENSOR)
     return Robot(
         name=spec.modelname or path.stem,
@@ -252,4 +349,7 @@ def load_robot(
         limits=limits,
         joint_names=names,
         clock_adr=int(mj_model.sensor_adr[clock]),
+        consistency=consistency,
+        urdf=source.urdf,
+        notes=tuple(source.notes),
     )

@@ -7,7 +7,7 @@ from typing import Any, Mapping
 
 from atls.metrics import RunMetrics
 
-__all__ = ["SUMMARY_FIELDS", "summary_row", "error_row", "json_safe", "experiment_header"]
+__all__ = ["SUMMARY_FIELDS", "summary_row", "error_row", "json_safe", "experiment_header", "robot_fields"]
 
 SUMMARY_FIELDS = ("e_max", "e_max_measured", "t_complete", "torque_saturation_s", "velocity_saturation_s")
 """The documented figures, first in every row (the other metrics follow)."""
@@ -51,11 +51,19 @@ def json_safe(v: Any) -> Any:
     return v
 
 
-def experiment_header(experiment) -> dict[str, Any]:
-    """The fields of summary.json that describe the experiment and what produced it (runs follow)."""
+def robot_fields(robot) -> dict[str, Any]:
+    """The robot as loaded: its name, joints, the simulator-consistency check and the load notes."""
+    c = getattr(robot, "consistency", None)
+    return {"name": robot.name, "joints": list(robot.joint_names),
+            "consistency": None if c is None else c.as_dict(), "notes": list(getattr(robot, "notes", ()))}
+
+
+def experiment_header(experiment, robot=None) -> dict[str, Any]:
+    """The fields of summary.json that describe the experiment and what produced it (runs follow);
+    with ``robot``, also the robot as loaded (:func:`robot_fields`)."""
     from atls.provenance import provenance
 
-    return {
+    header = {
         "experiment": experiment.name,
         "description": experiment.description,
         "config": str(experiment.source),
@@ -64,3 +72,6 @@ def experiment_header(experiment) -> dict[str, Any]:
         "sample_time": experiment.sample_time,
         **provenance(experiment),
     }
+    if robot is not None:
+        header["robot"] = robot_fields(robot)
+    return header

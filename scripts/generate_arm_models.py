@@ -2,7 +2,9 @@
 """Generate models/ur5.xml and models/panda.xml from example-robot-data's URDFs.
 
 The URDF installed with the ``example-robot-data`` package (found from the
-installed distribution, never a fixed path) is loaded by MuJoCo's URDF reader
+installed distribution, never a fixed path; the URDF, welded joints and tool
+frame are those of the aliases ``example-robot-data:ur5`` / ``:panda``, see
+``atls.robot_data.ALIASES``) is loaded by MuJoCo's URDF reader
 (which fuses fixed joints and their links' inertia into the parent body).  The
 compiled model is then written out element by element, every number in
 round-trip precision (``repr``), so the file reproduces MuJoCo's compiled
@@ -37,16 +39,10 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from atls.arms import (
-    ARMS,
-    FIXED_JOINTS_TEXT,
-    TOOL_SITE,
-    URDF_TEXT,
-    pinocchio_from_urdf,
-    read_urdf_limits,
-    urdf_xml,
-)
+from atls import urdf
+from atls.arms import ARMS, FIXED_JOINTS_TEXT, TOOL_SITE, URDF_TEXT, urdf_path
 from atls.robots import VELOCITY_LIMIT_NUMERIC
+from atls.urdf_robot import pinocchio_model
 
 REPO = Path(__file__).resolve().parents[1]
 TIMESTEP = "1e-4"
@@ -69,9 +65,14 @@ def vec(values) -> str:
     return " ".join(fmt(v) for v in values)
 
 
+def welded_urdf(name: str) -> str:
+    """The arm's URDF text with its joints welded (what both libraries read)."""
+    return urdf.weld(urdf_path(name), ARMS[name].fixed_joints)
+
+
 def compiled_urdf(name: str) -> mujoco.MjModel:
     """MuJoCo's model of the URDF (fixed joints welded), without geoms and meshes."""
-    spec = mujoco.MjSpec.from_string(urdf_xml(name))
+    spec = mujoco.MjSpec.from_string(welded_urdf(name))
     for g in list(spec.geoms):
         spec.delete(g)
     for m in list(spec.meshes):
@@ -81,7 +82,7 @@ def compiled_urdf(name: str) -> mujoco.MjModel:
 
 def tool_site(name: str, m: mujoco.MjModel) -> tuple[int, np.ndarray, np.ndarray]:
     """Body id, position and wxyz quaternion of the tool frame, from Pinocchio's URDF model."""
-    model = pinocchio_from_urdf(name)
+    model = pinocchio_model(urdf_path(name), ARMS[name].fixed_joints)
     fid = model.getFrameId(ARMS[name].tool_frame)
     frame = model.frames[fid]
     joint = model.names[frame.parentJoint]
@@ -97,10 +98,11 @@ def mjcf(name: str) -> str:
     """The MJCF text of one arm."""
     src = ARMS[name]
     m = compiled_urdf(name)
-    limits = read_urdf_limits(name)
+    source = urdf.read_joints(welded_urdf(name))
+    effort, velocity = urdf.joint_limits(urdf_path(name), source)
     joints = tuple(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(m.njnt))
-    if joints != limits.joint_names:
-        raise RuntimeError(f"{name}: MuJoCo joints {joints} are not the URDF's {limits.joint_names}")
+    if joints != source.names:
+        raise RuntimeError(f"{name}: MuJoCo joints {joints} are not the URDF's {source.names}")
     if np.any(m.dof_frictionloss != 0) or np.any(m.jnt_stiffness != 0) or np.any(m.dof_armature != 0):
         raise RuntimeError(f"{name}: joint friction, stiffness or armature is not supported by the KBE")
     if m.nq != m.nv or m.neq or m.ntendon:
@@ -132,7 +134,7 @@ def mjcf(name: str) -> str:
     w('    <flag contact="disable"/>')
     w("  </option>")
     w("  <custom>")
-    w(f'    <numeric name="{VELOCITY_LIMIT_NUMERIC}" data="{vec(limits.velocity)}"/>')
+    w(f'    <numeric name="{VELOCITY_LIMIT_NUMERIC}" data="{vec(velocity)}"/>')
     w(f'    <text name="{URDF_TEXT}" data="{src.urdf}"/>')
     if src.fixed_joints:
         w(f'    <text name="{FIXED_JOINTS_TEXT}" data="{" ".join(src.fixed_joints)}"/>')
@@ -187,7 +189,7 @@ def mjcf(name: str) -> str:
     w("  </worldbody>")
     w("  <actuator>")
     for j, jname in enumerate(joints):
-        e = fmt(limits.effort[j])
+        e = fmt(effort[j])
         w(f'    <motor name="{jname}_motor" joint="{jname}" ctrlrange="-{e} {e}" forcerange="-{e} {e}"/>')
     w("  </actuator>")
     w("</mujoco>")

@@ -17,19 +17,21 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from atls import urdf
 from atls.arms import (
+    ARMS,
     TOOL_SITE,
-    UrdfLimitError,
     add_visual_meshes,
+    arm_joints,
     load_arm,
-    mesh_spec,
-    pinocchio_from_urdf,
-    read_urdf_limits,
-    robot_data_share,
     urdf_path,
 )
 from atls.plant import Plant, actuator_map
+from atls.robot_data import share_dir
 from atls.robots import InverseDynamics, load_robot
+from atls.urdf import UrdfError
+from atls.urdf_robot import mesh_spec as urdf_mesh_spec
+from atls.urdf_robot import pinocchio_model
 
 REPO = Path(__file__).resolve().parents[1]
 MODELS = REPO / "models"
@@ -37,6 +39,24 @@ N_STATES = 50
 TOL = 1e-8
 GENERATED = ("ur5", "panda")
 DOUBLE_PENDULUM = "example-robot-data/robots/double_pendulum_description/urdf/double_pendulum.urdf"
+
+
+def pinocchio_from_urdf(name: str) -> pin.Model:
+    """Pinocchio's model of a generated arm's URDF, its joints welded."""
+    return pinocchio_model(urdf_path(name), ARMS[name].fixed_joints)
+
+
+def mesh_spec(name: str) -> mujoco.MjSpec:
+    """MuJoCo's spec of a generated arm's URDF with its meshes."""
+    return urdf_mesh_spec(urdf_path(name), ARMS[name].fixed_joints)
+
+
+def read_urdf_limits(source, **overrides):
+    """The joints of a URDF (an arm name or a share-relative path) and their effort and velocity bounds."""
+    path = urdf_path(source)
+    joints = arm_joints(source) if source in ARMS else urdf.read_joints(urdf.weld(path))
+    effort, velocity = urdf.joint_limits(path, joints, **overrides)
+    return joints, effort, velocity
 
 
 def _load(name: str, pinocchio: str = "mjcf"):
@@ -122,17 +142,18 @@ def test_planar_2r_closed_form():
 @pytest.mark.parametrize("name", GENERATED)
 def test_limits_and_friction_come_from_the_urdf(name):
     robot = load_arm(name)
-    urdf = read_urdf_limits(name)
-    assert urdf.joint_names == robot.joint_names
+    joints, effort, velocity = read_urdf_limits(name)
+    assert joints.names == robot.joint_names
     assert robot.limits.problems() == []
-    np.testing.assert_array_equal(robot.limits.tau_max, urdf.effort)
-    np.testing.assert_array_equal(robot.limits.tau_min, -urdf.effort)
-    np.testing.assert_array_equal(robot.limits.qdot_max, urdf.velocity)
-    np.testing.assert_array_equal(robot.limits.qdot_min, -urdf.velocity)
-    np.testing.assert_array_equal(robot.mj_model.jnt_range, np.c_[urdf.lower, urdf.upper])
+    np.testing.assert_array_equal(robot.limits.tau_max, effort)
+    np.testing.assert_array_equal(robot.limits.tau_min, -effort)
+    np.testing.assert_array_equal(robot.limits.qdot_max, velocity)
+    np.testing.assert_array_equal(robot.limits.qdot_min, -velocity)
+    np.testing.assert_array_equal(robot.mj_model.jnt_range, np.c_[joints.lower, joints.upper])
     np.testing.assert_array_equal(robot.friction, pinocchio_from_urdf(name).damping)
+    np.testing.assert_array_equal(robot.friction, joints.damping)
     assert robot.extras["urdf"] == urdf_path(name)
-    np.testing.assert_array_equal(robot.extras["urdf_limits"].effort, urdf.effort)
+    np.testing.assert_array_equal(robot.extras["urdf_joints"].effort, effort)
 
 
 def test_panda_has_its_seven_arm_joints_and_keeps_the_finger_mass():
@@ -145,22 +166,23 @@ def test_panda_has_its_seven_arm_joints_and_keeps_the_finger_mass():
 
 
 def test_urdf_limit_missing_or_zero_is_an_error_unless_overridden(tmp_path):
-    with pytest.raises(UrdfLimitError, match=r"joint1 \(effort 0.0, velocity 0.0\); joint2"):
+    with pytest.raises(UrdfError, match=r"joint1 \(effort 0.0\); joint2 \(effort 0.0\); joint1 \(velocity 0.0\)"):
         read_urdf_limits(DOUBLE_PENDULUM)
-    with pytest.raises(UrdfLimitError, match=r"joint1 \(effort 0.0\)"):
+    with pytest.raises(UrdfError, match=r"joint1 \(effort 0.0\)") as info:
         read_urdf_limits(DOUBLE_PENDULUM, velocity=2.0, effort={"joint2": 3.0})
-    lim = read_urdf_limits(DOUBLE_PENDULUM, effort={"joint1": 5.0, "joint2": 3.0}, velocity=[2.0, 4.0])
-    np.testing.assert_array_equal(lim.effort, [5.0, 3.0])
-    np.testing.assert_array_equal(lim.velocity, [2.0, 4.0])
-    with pytest.raises(ValueError, match="unknown joints"):
+    assert info.value.key == "effort"
+    _, effort, velocity = read_urdf_limits(DOUBLE_PENDULUM, effort={"joint1": 5.0, "joint2": 3.0}, velocity=[2.0, 4.0])
+    np.testing.assert_array_equal(effort, [5.0, 3.0])
+    np.testing.assert_array_equal(velocity, [2.0, 4.0])
+    with pytest.raises(UrdfError, match="no moving joint 'elbow'"):
         read_urdf_limits(DOUBLE_PENDULUM, effort={"elbow": 1.0})
     p = tmp_path / "nolimit.urdf"
     p.write_text(
         '<robot name="r"><link name="a"/><link name="b"/>'
         '<joint name="j" type="continuous"><parent link="a"/><child link="b"/></joint></robot>'
     )
-    with pytest.raises(UrdfLimitError, match=r"j \(effort missing, velocity missing\)"):
-        read_urdf_limits(p)
+    with pytest.raises(UrdfError, match=r"j \(effort missing\); j \(velocity missing\)"):
+        read_urdf_limits(str(p))
 
 
 def _generator():
@@ -174,7 +196,7 @@ def test_generated_models_are_reproducible_and_machine_independent(tmp_path):
     gen = _generator()
     assert gen.main(["--out-dir", str(tmp_path / "a")]) == 0
     gen.generate(tmp_path / "b")
-    share = str(robot_data_share())
+    share = str(share_dir())
     for name in GENERATED:
         first = (tmp_path / "a" / f"{name}.xml").read_text()
         assert first == (tmp_path / "b" / f"{name}.xml").read_text()

@@ -134,3 +134,75 @@ def test_examples_in_experiments_folder_all_load():
     for p in found:  # `atls run experiments/*.toml` works
         load_experiment(p)
     tomllib.loads((REPO_ROOT / "tests" / "expected.toml").read_text())
+
+
+LIGHT_WRIST = """
+<mujoco model="wrist3">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="1e-4" integrator="RK4" gravity="0 0 0"><flag contact="disable"/></option>
+  <custom><numeric name="atls_velocity_limit" data="2.0 2.0 3.0"/></custom>
+  <worldbody>
+    <body name="l1">
+      <joint name="j1" type="hinge" axis="0 0 1"/>
+      <inertial pos="0.2 0 0" mass="3.0" diaginertia="0.05 0.05 0.05"/>
+      <body name="l2" pos="0.4 0 0">
+        <joint name="j2" type="hinge" axis="0 0 1"/>
+        <inertial pos="0.15 0 0" mass="1.5" diaginertia="0.02 0.02 0.02"/>
+        <body name="l3" pos="0.3 0 0">
+          <joint name="j3" type="hinge" axis="0 0 1"/>
+          <inertial pos="0 0 0" mass="0.01" diaginertia="0.0135 0.0135 0.0135"/>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+  <actuator>
+    <motor joint="j1" ctrlrange="-50 50"/><motor joint="j2" ctrlrange="-30 30"/><motor joint="j3" ctrlrange="-10 10"/>
+  </actuator>
+</mujoco>
+"""
+
+
+def _wrist_config(tmp_path, kp: list[float], kv: list[float]) -> Path:
+    (tmp_path / "wrist3.xml").write_text(LIGHT_WRIST)
+    text = f"""
+[experiment]
+name = "wrist"
+duration = 0.2
+[robot]
+model = "wrist3.xml"
+[controller]
+kp = {kp}
+kv = {kv}
+[path]
+kind = "joint_spline"
+waypoints = [[0.0, 0.0, 0.0], [0.5, -0.5, 1.0]]
+[timelaw]
+kind = "trapezoidal"
+end = 1.0
+velocity = 1.0
+accel = 5.0
+[[run]]
+name = "filter"
+scaler = "atls"
+"""
+    p = tmp_path / "wrist.toml"
+    p.write_text(text)
+    return p
+
+
+def test_gains_that_make_the_sampled_loop_unstable_are_warned_about(tmp_path, capsys):
+    """A light last link with kv = 20: H^-1 Kv T is large and the 1 kHz loop of (8) is unstable."""
+    from atls.errors import GainWarning
+
+    with pytest.warns(GainWarning, match=r"controller\.kp/controller\.kv: .* unstable .* joint j3"):
+        p = prepare(load_experiment(_wrist_config(tmp_path, [400.0, 400.0, 400.0], [40.0, 40.0, 20.0])))
+    assert p.warnings and "j3" in p.warnings[0]
+    rc = main(["run", str(tmp_path / "wrist.toml"), "--out", str(tmp_path / "out"), "--no-figures", "--no-recording"])
+    assert rc == 0  # a warning, not an error
+    err = capsys.readouterr().err
+    assert err.count("atls: warning:") == 1 and "joint j3" in err and "Traceback" not in err
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # well-chosen gains: no warning at all
+        assert prepare(load_experiment(_wrist_config(tmp_path, [400.0, 100.0, 20.0], [20.0, 5.0, 1.0]))).warnings == []

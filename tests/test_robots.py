@@ -259,3 +259,18 @@ def test_config_torque_bounds_become_the_motor_ranges():
     d.ctrl[:] = [95.0, 29.0]
     mujoco.mj_forward(r.mj_model, d)
     np.testing.assert_allclose(d.qfrc_actuator, [95.0, 29.0])
+
+
+def test_every_model_is_checked_at_load(robot, tmp_path):
+    """The motors and the two libraries' agreement are checked for MJCF models too."""
+    from atls.model_checks import ActuatorError
+    from atls.robots import LimitsError
+
+    assert robot.consistency.rel == 0.0 and robot.consistency.states >= 3  # no bias forces, exact masses
+    assert robot.urdf is None and robot.notes == ()
+    servo = _variant(tmp_path, "servo.xml", '<motor name="tau2" joint="q2"', '<position name="tau2" joint="q2" kp="50"')
+    with pytest.raises(ActuatorError, match="'tau2': position servo"):
+        load_robot(servo)
+    with pytest.raises(LimitsError) as info:
+        load_robot(MODEL, fixed_joints=["q2"])
+    assert info.value.key == "fixed_joints" and "URDF models only" in info.value.message

@@ -321,3 +321,46 @@ def test_warnings_of_a_run_go_into_its_row(tmp_path, monkeypatch):
         warnings.simplefilter("error")  # nothing escapes to the terminal
         row = sw.execute(job, s.points[0])
     assert row["status"] == "ok" and "RuntimeWarning: divide by zero, say" in row["warnings"]
+
+
+# --- what a user meets: --limit, the progress bar, exit statuses, refused variants ------------
+
+
+def test_limit_draws_runs_spread_over_the_grid():
+    """20 runs of the paper's 4200 reach every scaler and the mass-mismatch grid, not just the first cells."""
+    from atls.sweep.runner import spread
+
+    s = sw.load_sweep(REPO_ROOT / "experiments" / "paper_cartesian_sweep.toml")
+    picked = spread(list(s.points), 20)
+    assert len(picked) == 20 and len({p["run_id"] for p in picked}) == 20
+    assert {p["scaler"] for p in picked} == set(s.experiment.raw["sweep"]["scaler"])
+    assert {p["mass_scale"] for p in picked} == {0.8, 1.0, 1.2}
+    assert {p["noise_scale"] for p in picked} == {0.5, 1.0, 2.0, 4.0}
+    assert all(p["_seed_rank"] == 0 for p in picked)  # the first seed of every cell first
+    assert spread(list(s.points), None) == list(s.points)
+
+
+def test_progress_counts_the_runs_of_this_invocation(tmp_path, capsys):
+    cfg = config(tmp_path)
+    assert main(["sweep", str(cfg), "--out", str(tmp_path / "o"), "--workers", "2", "--limit", "3"]) == 0
+    err = capsys.readouterr().err
+    assert "3/3" in err and f"/{TINY_RUNS}" not in err
+
+
+def test_failed_runs_give_exit_status_3(tmp_path, capsys):
+    cfg = config(tmp_path, "[sweep]\nseeds = 1\nkp_scale = [1.0, 1e307]\n", name="fails3")
+    assert main(["sweep", str(cfg), "--out", str(tmp_path / "o"), "--workers", "2", "--no-progress"]) == 3
+    assert (tmp_path / "o" / "fails3" / "stats.json").exists()  # the table and statistics are still written
+
+
+def test_a_variant_the_config_check_refuses_is_a_failed_row(tmp_path):
+    """The 2R arm at a tenth of its torques cannot hold itself against gravity: the config check says so."""
+    text = (REPO_ROOT / "experiments" / "planar_2r_spline.toml").read_text().replace(
+        "duration = ", "duration = 0.2  # ").replace('name = "planar_2r_spline"', 'name = "weak_arm"')
+    p = tmp_path / "weak_arm.toml"
+    p.write_text(text + '\n[sweep]\nrun = "filter"\ntau_scale = [1.0, 0.1]\n')
+    res = sw.run_sweep(sw.load_sweep(p), tmp_path / "o", workers=1, progress=False, report=False)
+    rows = {r["tau_scale"]: r for r in res.rows}
+    assert rows[1.0]["status"] == "ok"
+    assert rows[0.1]["status"] == "failed" and "refused by the config check" in rows[0.1]["error"]
+    assert "cannot hold itself" in rows[0.1]["error"] and "robot.tau_max" in rows[0.1]["error"]

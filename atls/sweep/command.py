@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import signal
 from atls.errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_RUNS_FAILED, UsageError
 from atls.sweep.grid import load_sweep
 from atls.sweep.runner import run_sweep
@@ -46,17 +45,9 @@ def command(args: argparse.Namespace) -> int:
         if args.seeds < 1:
             raise UsageError("atls sweep", "--seeds", f"must be >= 1, got {args.seeds}")
         sweep = sweep.limited(args.seeds)
-
-    def terminate(signum, frame):  # SIGTERM stops the sweep like Ctrl-C: the table keeps what is done
-        raise KeyboardInterrupt
-
-    old = signal.signal(signal.SIGTERM, terminate)
-    try:
-        result = run_sweep(sweep, out, workers=args.workers, backend=args.backend,
-                           address=args.address, force=args.force, resume=args.resume, limit=args.limit,
-                           progress=not args.no_progress)
-    finally:
-        signal.signal(signal.SIGTERM, old)
+    # SIGTERM arrives as KeyboardInterrupt (atls.cli): run_sweep keeps the table of what is done
+    result = run_sweep(sweep, out, workers=args.workers, backend=args.backend, address=args.address,
+                       force=args.force, resume=args.resume, limit=args.limit, progress=not args.no_progress)
     if result.interrupted:
         return EXIT_INTERRUPTED
     return EXIT_RUNS_FAILED if result.failed else EXIT_OK

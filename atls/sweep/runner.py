@@ -46,6 +46,12 @@ class SweepResult:
     files: list[Path]
     interrupted: bool = False
 
+    def frame(self):
+        """This sweep's rows as a pandas DataFrame (the table's columns)."""
+        import pandas as pd
+
+        return pd.DataFrame(self.rows)
+
     @property
     def failed(self) -> int:
         """Runs of the sweep recorded as failed (this invocation's and earlier ones')."""
@@ -121,6 +127,7 @@ def run_sweep(sweep: Sweep, out_root: Path | str = "runs", *, workers: int | Non
     the time (a table of thousands of rows is rewritten every second or two) and at most every
     ``write_every_s``; it is always written at the end and when interrupted (Ctrl-C, SIGTERM)."""
     from atls.prepare import prepare
+    from atls.provenance import provenance
     from atls.units import units_of
 
     stream, err = stream or sys.stdout, err or sys.stderr
@@ -142,6 +149,7 @@ def run_sweep(sweep: Sweep, out_root: Path | str = "runs", *, workers: int | Non
         return sorted(by_id.values(), key=lambda r: (order.get(r["run_id"], len(order)), r["run_id"]))
 
     job = Job(sweep.experiment, sweep.base, sweep.base_noise, sweep.options, sweep.config_hash)
+    origin = {"experiment": sweep.experiment.name, "config": str(sweep.experiment.source), **provenance(sweep.experiment)}
     t0 = time.perf_counter()
     interrupted, new, failed_now = False, 0, 0
     last_write = write_cost = 0.0
@@ -156,7 +164,7 @@ def run_sweep(sweep: Sweep, out_root: Path | str = "runs", *, workers: int | Non
             bar.set_postfix(failed=failed_now, refresh=False)
             now = time.perf_counter()
             if now - last_write >= max(write_every_s, 50 * write_cost):
-                write_table(table, ordered())
+                write_table(table, ordered(), origin)
                 last_write = time.perf_counter()
                 write_cost = last_write - now
     except KeyboardInterrupt:
@@ -164,14 +172,14 @@ def run_sweep(sweep: Sweep, out_root: Path | str = "runs", *, workers: int | Non
     finally:
         bar.close()
         if new or not table.exists():
-            write_table(table, ordered())
+            write_table(table, ordered(), origin)
     wall = time.perf_counter() - t0
     rows = [by_id[p["run_id"]] for p in sweep.points if p["run_id"] in by_id]
     if interrupted:
         print(f"interrupted: {len(rows)} of {len(sweep.points)} runs are in {table}; `--resume` runs the rest", file=err)
         return SweepResult(out_dir, table, rows, new, wall, None, [table], interrupted=True)
     stats = compute_stats(sweep, rows, e_unit)
-    stats["wall_s_this_session"] = wall
+    stats.update(origin, wall_s_this_session=wall)
     write_json(out_dir / "stats.json", json_safe(stats))
     files = ([table] if new else []) + [out_dir / "stats.json"] + sweep_plots(out_dir, sweep, rows, e_unit)
     if report:

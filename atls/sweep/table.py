@@ -4,11 +4,14 @@
 replaces a good one); ``read_table(path)`` gives the rows back as dicts, and
 ``pandas.read_parquet(path)`` reads the same file as a DataFrame.  Column
 types are inferred from the values (strings, booleans, integers, floats);
-``options`` and other structured values are JSON strings.
+``options`` and other structured values are JSON strings.  The file's own metadata
+(``read_metadata``) says what produced it: the experiment, its config hash, the
+versions of atls and the libraries, the filter core.
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +20,9 @@ import pyarrow.parquet as pq
 
 from atls.outputs import atomic_path
 
-__all__ = ["TABLE_NAME", "TIMING_COLUMNS", "STRING_COLUMNS", "write_table", "read_table"]
+__all__ = ["TABLE_NAME", "TIMING_COLUMNS", "STRING_COLUMNS", "write_table", "read_table", "read_metadata"]
+
+_META_KEY = b"atls"
 
 TABLE_NAME = "runs.parquet"
 TIMING_COLUMNS = ("wall_s", "realtime_factor")
@@ -45,13 +50,21 @@ def _array(name: str, values: list[Any]) -> pa.Array:
     return pa.array([None if v is None else str(v) for v in values], type=pa.string())
 
 
-def write_table(path: Path, rows: list[dict]) -> None:
-    """``rows`` into the Parquet file ``path``, atomically."""
+def write_table(path: Path, rows: list[dict], metadata: dict[str, Any] | None = None) -> None:
+    """``rows`` into the Parquet file ``path``, atomically; ``metadata`` (JSON-able) goes into the file."""
     cols = _columns(rows)
     table = pa.table({c: _array(c, [r.get(c) for r in rows]) for c in cols})
+    if metadata:
+        table = table.replace_schema_metadata({_META_KEY: json.dumps(metadata, default=str).encode()})
     with atomic_path(Path(path)) as tmp:
         pq.write_table(table, tmp)
 
 
 def read_table(path: Path) -> list[dict]:
     return pq.read_table(Path(path)).to_pylist()
+
+
+def read_metadata(path: Path) -> dict[str, Any]:
+    """What :func:`write_table` recorded of the file's origin (empty when nothing was)."""
+    meta = pq.read_schema(Path(path)).metadata or {}
+    return json.loads(meta[_META_KEY]) if _META_KEY in meta else {}
