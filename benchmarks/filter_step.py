@@ -32,7 +32,8 @@ The two are timed in the same loop, each cycle with its own pair of
 ``time.perf_counter_ns`` calls, the order alternating from cycle to cycle; the
 garbage collector is off while timing.  Reported: the median per cycle, raw and
 less the median cost of an empty timer pair.  A second pass times the bare
-calls (``step`` with prebuilt Bounds, ``update`` alone) for reference.
+calls (``step`` with prebuilt Bounds, ``update`` alone) for reference; a third and
+a fourth the pure-Python core and the ``compensated=True`` state on the same cycle.
 """
 
 from __future__ import annotations
@@ -203,6 +204,17 @@ def main(argv: list[str] | None = None) -> int:
             f3.step(r, rdot, Bounds(u_min, u_max, v_min, v_max))
             t1 = pc()
             t_py[k] = t1 - t0
+
+        # fourth pass: the default core with the compensated (double-word) state, same cycle
+        f4 = ATLSFilter(T, 0.0, 0.0, compensated=True)
+        t_comp = [0] * n
+        for k in range(n):
+            r, rdot = ref[k]
+            u_min, u_max, v_min, v_max = bnd[k]
+            t0 = pc()
+            f4.step(r, rdot, Bounds(u_min, u_max, v_min, v_max))
+            t1 = pc()
+            t_comp[k] = t1 - t0
     finally:
         gc.enable()
 
@@ -217,7 +229,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"ratio filter/ruckig (median per cycle): {mf / mr:.3f} raw, {(mf - timer) / (mr - timer):.3f} net of the timer")
     print(f"bare calls: filter step() {median_us(t_step):.3f} us, ruckig update() {median_us(t_update):.3f} us (medians, raw)")
     print(f"filter core used above: {f.implementation}; the pure-Python core, same cycle: "
-          f"{median_us(t_py):.3f} us (ratio to ruckig {median_us(t_py) / mr:.3f})")
+          f"{median_us(t_py):.3f} us (ratio to ruckig {median_us(t_py) / mr:.3f}); "
+          f"{f4.implementation} core with compensated=True: {median_us(t_comp):.3f} us")
 
     # how the two outputs compare
     dx = [abs(a - b) for a, b in zip(xf, xr)]

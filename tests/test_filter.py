@@ -4,7 +4,10 @@ behaviour on degenerate inputs documented in the module docstring.
 
 Every claim is checked on many seeded random cases with asymmetric bounds; the
 optimality claims are checked against an independent linear program over the
-input sequence (scipy.optimize.linprog / HiGHS).
+input sequence (scipy.optimize.linprog / HiGHS) and, for 2000 long rest-to-rest
+moves, against the exact discrete minimum in rational arithmetic
+(atls.pathfilter.rest_to_rest_min_steps, itself checked against HiGHS in
+tests/test_pathfilter.py).  Section 8 holds every reproduction of issue 12.
 
 Tolerances used throughout (``scale = max(1, |r|)``):
 
@@ -22,8 +25,12 @@ Tolerances used throughout (``scale = max(1, |r|)``):
 from __future__ import annotations
 
 import doctest
+import functools
 import math
+import random
 import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -32,7 +39,8 @@ from scipy.optimize import linprog
 from scipy.sparse import coo_matrix
 
 import atls.filter as filter_module
-from atls.filter import ACCEL_CAP, ZERO_MARGIN, ATLSFilter, Bounds, Sample, control_law
+from atls.filter import ACCEL_CAP, ACCEL_LIMIT, VEL_RTOL, ZERO_MARGIN, ATLSFilter, Bounds, Sample, control_law
+from atls.pathfilter import rest_to_rest_min_steps
 
 INF = math.inf
 NAN = math.nan
@@ -142,6 +150,7 @@ def random_start(rng, b):
     return rng.uniform(-1.0, 1.0), float(xd0)
 
 
+@functools.lru_cache(maxsize=None)
 def constant_reference_case(seed):
     """A random transient toward a constant reference, certified by the LP.
 
@@ -241,15 +250,18 @@ def test_control_law_output_within_bounds():
 # ------------------------------------------------------- 2. minimum time (LP)
 
 
+@pytest.mark.parametrize("compensated", [False, True], ids=["plain", "compensated"])
 @pytest.mark.parametrize("seed", range(240))
-def test_constant_reference_reached_in_lp_minimum_steps(seed):
+def test_constant_reference_reached_in_lp_minimum_steps(seed, compensated):
     """Requirement 4 with rdot = 0: x = r, xdot = 0 reached in exactly the LP's N* steps, then held.
 
     Even seeds are the robot case v_min = 0, odd seeds have v_min < 0; T cycles over T_CHOICES.
     The LP certifies N* (feasible with residual <= 1e-9, N* - 1 infeasible with residual > 1e-7).
+    These transients are short (at most a few hundred steps): the drift of the plain double
+    state is far below the tolerance here (see test_rest_to_rest_exact_minimum for long moves).
     """
     T, b, x0, xd0, r, n_star = constant_reference_case(seed)
-    f = ATLSFilter(T, x0, xd0)
+    f = ATLSFilter(T, x0, xd0, compensated=compensated)
     n_reached = None
     hold = 200
     for k in range(n_star + hold + 1):
@@ -295,6 +307,99 @@ def test_dead_beat_from_the_switching_line(from_above):
         assert reached(*f.state, r + T * c, c, T), (T, b, y, ydot, c, s, f.state)
         used += 1
     assert used >= 200
+
+
+# ------------------------------ 2b. minimum time against the exact discrete optimum
+# Rest to rest, the exact minimum N* is a closed formula in rational arithmetic
+# (atls.pathfilter.rest_to_rest_min_steps, checked against HiGHS in test_pathfilter.py).
+# "Settled at k": |x_j - r| <= SETTLE_RTOL max(1, |r|) and T |xdot_j| <= SETTLE_RTOL max(1, |r|)
+# for every j >= k (checked over the window up to N* + 3; the filter is dead-beat after it).
+
+SETTLE_RTOL = 1e-13
+MOVES = 2000
+
+
+def _issue_move(rng):
+    """A rest-to-rest move as issue 12 drew them: T = 1e-3, from x = 0 to r in [-10, 10]."""
+    r = rng.uniform(-10, 10)
+    b = Bounds(rng.uniform(-10, -0.1), rng.uniform(0.1, 10), rng.uniform(-3, -0.05), rng.uniform(0.05, 3))
+    return r, b
+
+
+def settle_offset(r, b, T, compensated, x0=0.0):
+    """(settle index - N*, N*, shortfall of N* - 1 steps) of one rest-to-rest move."""
+    n_star, short = rest_to_rest_min_steps(r - x0, *b, T)
+    f = ATLSFilter(T, x0, 0.0, compensated=compensated)
+    step = f.step
+    for _ in range(n_star - 2):
+        step(r, 0.0, b)
+    tol = SETTLE_RTOL * max(1.0, abs(r))
+    ok = []
+    for _ in range(6):  # states N* - 2 .. N* + 3
+        x, xdot = f.state
+        ok.append(abs(x - r) <= tol and T * abs(xdot) <= tol)
+        step(r, 0.0, b)
+    j = len(ok)
+    while j > 0 and ok[j - 1]:
+        j -= 1
+    assert j < len(ok), "not settled by N* + 3"
+    return j - 2, n_star, short
+
+
+@functools.lru_cache(maxsize=None)
+def _moves_outcome(compensated):
+    rng = random.Random(2009)
+    out = []
+    for _ in range(MOVES):
+        r, b = _issue_move(rng)
+        out.append((settle_offset(r, b, 1e-3, compensated), r, b))
+    return out
+
+
+def test_rest_to_rest_exact_minimum_compensated():
+    """The claim: with the double-word state every move settles at exactly N* (2000 moves as
+    issue 12 drew them; the soak, benchmarks/filter_soak.py, runs 100,000)."""
+    for (off, n_star, short), r, b in _moves_outcome(True):
+        early_ok = off == -1 and -short <= 2 * SETTLE_RTOL * max(1.0, abs(r))  # N* - 1 within tolerance
+        assert off == 0 or early_ok, (off, n_star, r, b)
+
+
+def test_rest_to_rest_plain_state_is_late_by_one_step_at_most():
+    """The paper's arithmetic in doubles (the default): law C brakes at U^- on the boundary of
+    what it can still stop from, so the rounding drift of (17) accumulated while braking is
+    not corrected and the landing takes one step more.  Measured here: 36 moves of 2000
+    (1.8 %), each exactly one step late; never early, never later."""
+    offs = [off for (off, _, _), _, _ in _moves_outcome(False)]
+    assert set(offs) <= {0, 1}
+    late = offs.count(1)
+    assert 0 < late <= 0.04 * MOVES, late
+
+
+def test_worked_example_of_a_late_settle():
+    """Issue 12's example.  N* = 6555 (shortfall of 6554 steps: 2.7 % of a cruise step T v+).
+    Plain state: after 2870 steps braking at U^- the drift of x is 1.3e-12 = 720 ulp(r); at
+    k = 6554 the one-step landing needs y = -T ydot / 2 and misses it by that drift, so x is
+    within 6.4e-13 at N* but xdot = -1.28e-9, zeroed at N* + 1.  Compensated: N* exactly."""
+    T, r = 1e-3, 9.953771759583030
+    b = Bounds(-0.6937585482947113, 8.163840553531978, -0.19863225188908373, 1.992293296516101)
+    n_star, short = rest_to_rest_min_steps(r, *b, T)
+    assert n_star == 6555 and 0.02 < float(-short) / (T * b.v_max) < 0.03
+    f = ATLSFilter(T, compensated=False)
+    for _ in range(n_star - 1):
+        f.step(r, 0.0, b)
+    x, xdot = f.state
+    assert abs((x - r) + T * xdot / 2) > 1e-12  # off the one-step landing line by the drift
+    f.step(r, 0.0, b)
+    assert abs(f.x - r) < 1e-12 and abs(f.xdot) > 1e-9  # "reached" to 1e-12, but still moving
+    f.step(r, 0.0, b)
+    assert abs(f.x - r) <= 2e-15 and abs(f.xdot) < 1e-12
+    assert settle_offset(r, b, T, False)[0] == 1
+    assert settle_offset(r, b, T, True)[0] == 0
+    # the issue's second example: feasible in 5402 steps (HiGHS), the plain state takes 5403
+    r2 = 9.481192735380741
+    b2 = Bounds(-1.5193918351902325, 3.922833404352007, -1.0575453999057458, 2.1434223450889838)
+    assert settle_offset(r2, b2, T, True)[:2] == (0, 5402)
+    assert settle_offset(r2, b2, T, False)[:2] == (1, 5402)
 
 
 # ----------------------------------------- 3. tracking, abandon and re-hook
@@ -664,7 +769,8 @@ def test_acceleration_range_excluding_zero(side):
         u_min, u_max = (-c_, -a) if side == "u_max<=0" else (a, c_)
         v_min = 0.0 if rng.random() < 0.5 else -rng.uniform(0.1, 2)
         b = Bounds(u_min, u_max, v_min, rng.uniform(0.1, 2))
-        f = ATLSFilter(T, rng.uniform(-1, 1), rng.uniform(b.v_min, b.v_max))
+        # the law's output compared with the plain state (the compensated one steers from x + its error)
+        f = ATLSFilter(T, rng.uniform(-1, 1), rng.uniform(b.v_min, b.v_max), compensated=False)
         r, rdot = rng.uniform(-1, 1), rng.uniform(-1, 1)
         for _ in range(100):
             x, xdot = f.state
@@ -794,9 +900,8 @@ def test_nonfinite_reference_is_extrapolated(bad):
 def test_wrong_side_infinite_velocity_bound():
     """The module docstring: "The output therefore never holds NaN or inf."
 
-    v_min = +inf or v_max = -inf is not covered by the documented rules (only
-    v_max = +inf and v_min = -inf are): such a bound must not produce a non-finite
-    output or an exception.  (Known to fail: see the report.)
+    v_min = +inf or v_max = -inf (or beyond V_LIMIT on that side) keeps the previous
+    value of that bound: no non-finite output, no exception.
     """
     failures = []
     for b in [
@@ -804,6 +909,8 @@ def test_wrong_side_infinite_velocity_bound():
         Bounds(-1.0, 1.0, -INF, -INF),
         Bounds(1.0, -1.0, INF, 2.0),
         Bounds(1.0, -1.0, -INF, -INF),
+        Bounds(1.0, -1.0, 1e306, 0.0),
+        Bounds(-1.0, 1.0, 1e306, -1e306),
     ]:
         f = ATLSFilter(0.01, 0.0, 0.5)
         try:
@@ -817,7 +924,7 @@ def test_wrong_side_infinite_velocity_bound():
 
 def test_tiny_acceleration_bound_does_not_crash():
     """A nonzero acceleration bound so small that T*U underflows (or (v - rdot)/(T U)
-    overflows) must not raise.  Extreme input; known to fail: see the report."""
+    overflows) counts as zero (U_TINY): no exception, finite output."""
     failures = []
     for u in (5e-324, 1e-310, 1e-306):
         for b in (Bounds(-1.0, u, -1.0, 1.0), Bounds(-u, 1.0, -1.0, 1.0)):
@@ -831,14 +938,14 @@ def test_tiny_acceleration_bound_does_not_crash():
     assert not failures, failures
 
 
-@pytest.mark.parametrize("T", [0.0, -1e-3, NAN, INF, -INF, "0.01", None])
+@pytest.mark.parametrize("T", [0.0, -1e-3, NAN, INF, -INF, "0.01", None, 5e-324, 1e-300, 1e-10, 1e4])
 def test_bad_sampling_time_raises(T):
     with pytest.raises(ValueError, match=r"\bT\b"):
         ATLSFilter(T)
 
 
 @pytest.mark.parametrize("name", ["x0", "xdot0"])
-@pytest.mark.parametrize("value", [NAN, INF, -INF, None])
+@pytest.mark.parametrize("value", [NAN, INF, -INF, None, 1e101, -1e308])
 def test_bad_initial_state_raises(name, value):
     with pytest.raises(ValueError, match=rf"\b{name}\b") as info:
         ATLSFilter(1e-3, **{name: value})
@@ -876,6 +983,154 @@ def test_state_and_reset():
     f.reset()
     assert f.state == (0.0, 0.0)
     assert isinstance(f.step(0.0, 0.0, b), Sample)
+
+
+# ------------------------------------------------------- 8. issue 12, each reproduction
+
+
+def test_no_nan_from_an_empty_range_with_a_huge_velocity_bound():
+    """Defect 2: ATLSFilter(1e-3).step(0, 0, Bounds(1.0, -1.0, 1e306, 0.0)) gave xddot = inf,
+    then a NaN state for good.  v_min = 1e306 is beyond V_LIMIT: wrong-side infinite, so it
+    keeps its previous value; and the midpoint's velocity clip never exceeds ACCEL_LIMIT."""
+    for pure in (False, True):
+        f = ATLSFilter(1e-3, pure_python=pure)
+        s = f.step(0, 0, Bounds(1.0, -1.0, 1e306, 0.0))
+        assert s.infeasible and s.xddot == 0.0 and f.state == (0.0, 0.0)
+        g = ATLSFilter(1e-3, pure_python=pure)
+        s = g.step(0, 0, Bounds(1.0, -1.0, 1e99, 1e99))  # finite and huge: capped, finite
+        assert s.xddot == ACCEL_LIMIT and all(math.isfinite(v) for v in g.state)
+        for _ in range(50):  # sane bounds again: the state is sane
+            s = f.step(1.0, 0.0, Bounds(-1.0, 1.0, -1.0, 1.0))
+            assert all(math.isfinite(v) for v in (*s[:3], *f.state))
+
+
+def _velocity_kept(xdot, nxt, b, s, rdot=0.0):
+    tol = VEL_RTOL * (abs(xdot) + abs(rdot) + abs(nxt - xdot)) * 4
+    return (nxt <= max(b.v_max, xdot) + tol or s.xddot == b.u_min) and (nxt >= min(b.v_min, xdot) - tol)
+
+
+@pytest.mark.parametrize("pure", [False, True])
+def test_next_velocity_bound_kept_under_extreme_acceleration_bounds(pure):
+    """Defect 3: with u- = -1e-8 and u+ = inf (capped at 1e9), law C's landing on v+ missed by
+    a factor of 100 (xdot = 40.9 against v+ = 0.43) and never came back; with u- = -1 it
+    missed by 3.3e-7.  The velocity guard lands the step on the bound instead."""
+    f = ATLSFilter(1e-4, 3.979187172613514, -3.956487314124275, pure_python=pure)
+    b = Bounds(-1e-8, INF, -3.9564873141242756, 0.4307369425757729)
+    for k in range(2000):
+        s = f.step(3.923543797093913, 0.0, b)
+        assert f.xdot <= b.v_max * (1 + 1e-12), (k, f.xdot)
+        assert -1e-8 <= s.xddot <= ACCEL_CAP
+    f = ATLSFilter(0.01, 0.0, -1.0, pure_python=pure)
+    f.step(5.0, 0.0, Bounds(-1.0, INF, -1.0, 3.0))
+    assert f.xdot <= 3.0 * (1 + 1e-12)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.sampled_from([1e-4, 1e-3, 1e-2]), st.floats(-5, 5), st.floats(-4, 4),
+       st.floats(-12, 12), st.floats(-12, 12), st.floats(-5, 0), st.floats(0, 5), st.floats(-10, 10),
+       st.floats(-6, 6))
+def test_property_velocity_kept_for_acceleration_ratios_up_to_1e24(T, x0, xd0, la, lb, v_min, v_max, r, rdot):
+    """Acceleration bounds 10^la and 10^lb apart by up to 24 orders of magnitude, some infinite:
+    the next velocity never leaves the velocity range further (to VEL_RTOL) unless the full
+    acceleration bound pushes back; xddot never leaves the range."""
+    b = Bounds(-(10.0 ** la), 10.0 ** lb if lb < 11.5 else INF, v_min, v_max)
+    f = ATLSFilter(T, x0, xd0)
+    for _ in range(40):
+        xdot = f.xdot
+        s = f.step(r, rdot, b)
+        hi = max(ACCEL_CAP, 10.0 ** la) if b.u_max == INF else b.u_max
+        assert b.u_min <= s.xddot <= hi
+        assert _velocity_kept(xdot, f.xdot, b, s, min(max(rdot, v_min), v_max)), (xdot, f.xdot, b, s)
+        r += T * rdot
+
+
+def test_python_core_raises_where_the_c_core_did_not():
+    """Defect 4 (values): each of these raised OverflowError or ZeroDivisionError in the Python
+    core, where the C core returned a value.  Now neither raises, and they agree (test_filter_core)."""
+    fmax = sys.float_info.max
+    t_min = filter_module.T_MIN
+    cases = [
+        (1e-3, 1.0, 0.0, Bounds(-2.0, 1.0, -0.5, fmax)),
+        (1e-3, 1.0, 0.0, Bounds(-2.0, 1.0, -0.5, 1e306)),
+        (1e-3, 1.0, 0.0, Bounds(-2.0, 1.0, -fmax, 1.0)),
+        (1e-3, 1.0, 1e308, Bounds(-2.0, 1.0, -0.5, INF)),
+        (1e-3, 1e308, -1e308, Bounds(-1e-99, 1e30, -INF, INF)),
+        (t_min, 1.0, 0.0, Bounds(-1e-99, 1.0, -1.0, 1.0)),
+        (t_min, 1e99, 0.0, Bounds(-1e-99, 1e30, -1e99, 1e99)),
+    ]
+    for T, r, rdot, b in cases:
+        f = ATLSFilter(T, pure_python=True)
+        for _ in range(20):
+            s = f.step(r, rdot, b)
+            assert all(math.isfinite(v) for v in (*s[:3], *f.state)), (T, r, rdot, b, s)
+    for T in (5e-324, 1e-300):  # sampling times below T_MIN: refused at construction
+        with pytest.raises(ValueError, match=r"\bT\b"):
+            ATLSFilter(T)
+
+
+@pytest.mark.parametrize("pure", [False, True])
+def test_argument_types(pure):
+    """Defect 4 (types): one behaviour for both cores.  r, rdot and the bounds are real numbers
+    (float, int, bool, numpy scalars, anything with __float__ or __index__); a string is a
+    TypeError (the Python core used to accept '1.0'); bounds hold exactly 4 values, else
+    TypeError (the Python core used to raise ValueError).  A step that raises changes nothing."""
+    f = ATLSFilter(1e-3, 0.1, 0.2, pure_python=pure)
+    b = Bounds(-1.0, 1.0, 0.0, 1.0)
+    for bad in [("1.0", 0.0, b), (1.0, b"0", b), (1.0, None, b), (1.0, 1j, b), (1.0, 0.0, (1.0, 2.0)),
+                (1.0, 0.0, (-1.0, 1.0, 0.0, 1.0, 5.0)), (1.0, 0.0, 7), (1.0, 0.0, (-1.0, "1", 0.0, 1.0))]:
+        with pytest.raises(TypeError):
+            f.step(*bad)
+        assert f.state == (0.1, 0.2)
+    ref = ATLSFilter(1e-3, 0.1, 0.2, pure_python=pure)
+    for args in [(1, 0, [-1, 1, 0, 1]), (np.float32(1.0), np.int64(0), np.array([-1.0, 1.0, 0.0, 1.0])),
+                 (True, False, iter([-1.0, 1.0, False, True]))]:
+        assert f.step(*args) == ref.step(1.0, 0.0, Bounds(-1.0, 1.0, 0.0, 1.0))
+        assert all(type(v) is float for v in f.step(1.0, 0.0, b)[:3])
+        ref.step(1.0, 0.0, b)
+
+
+def test_acceleration_bounds_beyond_the_cap():
+    """Defect 5: Bounds(1e12, 2e12, -inf, inf) gave xddot = 1e9, below u-.  Finite bounds are
+    used up to ACCEL_LIMIT (1e30); an infinite bound stands for max(ACCEL_CAP, the other)."""
+    f = ATLSFilter(1e-3)
+    s = f.step(0.0, 0.0, Bounds(1e12, 2e12, -INF, INF))
+    assert 1e12 <= s.xddot <= 2e12
+    s = f.step(0.0, 0.0, Bounds(1e12, INF, -INF, INF))
+    assert s.xddot == 1e12
+    s = ATLSFilter(1e-3).step(1.0, 0.0, Bounds(-1e35, 1e35, -INF, INF))
+    assert abs(s.xddot) <= ACCEL_LIMIT
+
+
+def test_huge_initial_state_refused_and_huge_position_frozen_only_without_compensation():
+    """Defect 5: x0 = xdot0 = 1e308 with T = 1e3 overflowed at k = 1: refused now (STATE_LIMIT).
+    x0 = 1e15 with xdot = 1: the plain state does not move (T xdot is under half an ulp of x;
+    documented in atls.pathfilter.PathState); the compensated state moves."""
+    with pytest.raises(ValueError, match=r"\bx0\b"):
+        ATLSFilter(1e3, 1e308, 1e308)
+    with pytest.raises(ValueError, match=r"\bxdot0\b"):
+        ATLSFilter(1e3, 1.0, 1e308)
+    b = Bounds(-1.0, 1.0, -2.0, 1.0)
+    plain, comp = ATLSFilter(1e-3, 1e15, 1.0, compensated=False), ATLSFilter(1e-3, 1e15, 1.0)
+    for _ in range(2000):
+        plain.step(2e15, 1.0, b)
+        comp.step(2e15, 1.0, b)
+    assert plain.x == 1e15 and plain.xdot == 1.0
+    assert comp.x == 1e15 + 2.0
+
+
+def test_core_in_use_is_exported_and_a_fallback_warns():
+    """Defect 6: the core in use is atls.filter.IMPLEMENTATION; a C core that was expected but
+    does not load (or is stale) gives a CoreFallbackWarning at import; ATLS_PURE_PYTHON=1 gives none."""
+    assert filter_module.IMPLEMENTATION in ("C", "Python")
+    code = ("import sys, warnings; warnings.simplefilter('error'); sys.modules['atls._cfilter'] = None\n"
+            "try:\n    import atls.filter\nexcept Warning as w:\n    print(type(w).__name__, w)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.startswith("CoreFallbackWarning") and "atls._cfilter does not import" in out
+    code = ("import warnings; warnings.simplefilter('error'); import atls.filter as f; "
+            "print(f.IMPLEMENTATION, f.C_CORE_PROBLEM)")
+    env = {**__import__("os").environ, "ATLS_PURE_PYTHON": "1"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env).stdout
+    assert out.split() == ["Python", "None"]
 
 
 def test_module_doctests():

@@ -273,14 +273,16 @@ def test_bad_arguments(paper):
 def test_scaler_registered_with_options(tmp_path, paper):
     assert "atls_lookahead" in scalers.names()
     assert {o.name: o.kind for o in scalers.options_of("atls_lookahead")} == {
-        "torque_margin": float, "lookahead_margin": float, "lookahead_grid": int, "stop_at_end": bool}
+        "torque_margin": float, "compensated": bool, "lookahead_margin": float, "lookahead_grid": int,
+        "stop_at_end": bool}
     text = (EXPERIMENTS / "paper_cartesian.toml").read_text()
     text += ('\n[[run]]\nname = "la"\nscaler = "atls_lookahead"\n'
              'options = { lookahead_margin = 0.2, lookahead_grid = 500, stop_at_end = false }\n')
     cfg = tmp_path / "la.toml"
     cfg.write_text(text)
     assert load_experiment(cfg).run("la").options == {  # the effective options: defaults filled in
-        "torque_margin": 0.0, "lookahead_margin": 0.2, "lookahead_grid": 500, "stop_at_end": False}
+        "torque_margin": 0.0, "compensated": True, "lookahead_margin": 0.2, "lookahead_grid": 500,
+        "stop_at_end": False}
     e, s, dyn = paper
     ctx = s.context(dyn)
     for bad in ({"lookahead_margin": 1.0}, {"lookahead_margin": -0.1}, {"lookahead_grid": 0},

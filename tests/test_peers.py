@@ -7,6 +7,8 @@ loop on the 2R arm with gravity for the n-joint case.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import dataclasses
 import math
 
@@ -14,15 +16,18 @@ import numpy as np
 import pytest
 
 from atls import scalers
-from atls.config import REPO_ROOT, RunSpec, load_experiment
+from atls.config import KindSpec, RunSpec, load_experiment
 from atls.filter import Bounds, control_law
 from atls.robots import InverseDynamics
-from atls.run import run, scaler_context, setup
+from atls.prepare import prepare
+from atls.run import run
 from atls.scalers.dahl_nielsen import TimeLawInverse
 from atls.scalers.symmetric import SymmetricFilter, symmetric_law
 from atls.lookahead import path_dynamics
 from atls.scalers.toppra_peer import _torque_residual, time_optimal_profile
 from atls.timelaws import PiecewisePolynomial, Trapezoidal, paper_timelaw
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
 
 PEERS = ("symmetric", "dahl_nielsen", "ruckig", "toppra")
 ONLINE = ("symmetric", "dahl_nielsen", "ruckig")  # the KBE-driven online peers
@@ -32,18 +37,18 @@ EXPERIMENTS = REPO_ROOT / "experiments"
 @pytest.fixture(scope="module")
 def paper():
     e = load_experiment(EXPERIMENTS / "paper_cartesian.toml")
-    s = setup(e)
+    s = prepare(e)
     return e, s
 
 
 @pytest.fixture(scope="module")
 def arm():
     e = load_experiment(EXPERIMENTS / "planar_2r_too_fast.toml")
-    return e, setup(e)
+    return e, prepare(e)
 
 
 def _context(s, **dyn):
-    return scaler_context(s, InverseDynamics(s.robot, **dyn))
+    return s.context(InverseDynamics(s.robot, **dyn))
 
 
 def _state(sc):
@@ -66,8 +71,8 @@ def ideal_loop(sc, path, T: float, n: int):
 def test_registry_and_config_know_the_peers(tmp_path):
     assert set(PEERS) <= set(scalers.names())
     for name in ONLINE + ("toppra",):
-        assert "torque_margin" in scalers.options_of(name)
-    text = (EXPERIMENTS / "paper_cartesian.toml").read_text().replace("../models/", "")
+        assert "torque_margin" in {o.name for o in scalers.options_of(name)}
+    text = (EXPERIMENTS / "paper_cartesian.toml").read_text()
     text = text.replace("duration = 14.0", "duration = 0.05")
     text += '\n[[run]]\nname = "rk"\nscaler = "ruckig"\noptions = { torque_margin = 0.1 }\n'
     text += '\n[[run]]\nname = "tp"\nscaler = "toppra"\noptions = { grid_points = 201 }\n'
@@ -76,7 +81,7 @@ def test_registry_and_config_know_the_peers(tmp_path):
     cfg.write_text(text)
     e = load_experiment(cfg)
     assert e.run("rk").options == {"torque_margin": 0.1}
-    assert e.run("tp").options == {"grid_points": 201}
+    assert e.run("tp").options == {"torque_margin": 0.0, "grid_points": 201}  # effective: defaults filled in
 
 
 # --- symmetric ---------------------------------------------------------------------------
@@ -310,24 +315,91 @@ def arm_feasible(arm):
     """The 2R arm on its spline with a time-law slow enough to be followed (r ends at 3.03 s;
     the acceleration range still excludes zero for 0.17 s: gravity must be braked against)."""
     e, s = arm
-    e2 = dataclasses.replace(e, duration=3.6, timelaw={"kind": "trapezoidal", "end": 1.0, "velocity": 0.35,
-                                                        "accel": 2.0})
-    return e2, setup(e2)
+    e2 = dataclasses.replace(e, duration=3.6, timelaw=KindSpec("trapezoidal", {"end": 1.0, "velocity": 0.35,
+                                                                                "accel": 2.0}))
+    return e2, prepare(e2)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", PEERS)
 def test_peer_runs_on_an_arm_with_gravity(arm_feasible, name):
     e, s = arm_feasible
-    res = run(e, RunSpec(name, name), s)
+    res = run(s, RunSpec(name, name))
     m = res.metrics
-    assert m["finite"] and m["samples"] == s.n_samples
-    assert m["t_complete"] is not None
-    assert m["e_max"] < 5e-3
+    assert m.finite and m.samples == s.n_samples
+    assert m.t_complete is not None
+    assert m.e_max < 5e-3
     if name in ONLINE:
-        assert m["zero_excluded_s"] > 0.1
-        assert m["torque_excess"] <= 1e-6  # the KBE's bounds include gravity and feedback
-        assert m["accel_bound_violation"] <= 1e-9
-        assert m["t_complete"] <= s.timelaw.t_end + 0.1
+        assert m.zero_excluded_s > 0.1
+        assert m.torque_excess <= 1e-6  # the KBE's bounds include gravity and feedback
+        assert m.accel_bound_violation <= 1e-9
+        assert m.t_complete <= s.timelaw.t_end + 0.1
     else:
-        assert m["t_complete"] < s.timelaw.t_end  # the optimum is faster than r
+        assert m.t_complete < s.timelaw.t_end  # the optimum is faster than r
+
+
+# --- the shared pieces (atls/pathfilter.py) in the peers ---------------------------------------
+
+EXTREME = [
+    Bounds(-2.0, 1.0, math.inf, 0.5),  # wrong-side infinite lower velocity bound: keeps the previous
+    Bounds(-2.0, 1.0, 0.0, -math.inf),  # wrong-side infinite upper velocity bound
+    Bounds(-2.0, 1.0, 1e306, 1e306),  # beyond V_LIMIT: counts as infinite
+    Bounds(1.0, -1.0, 1e306, 0.0),  # empty range, huge bound (issue 12, defect 2)
+    Bounds(-1e-200, 1.0, 0.0, 0.5),  # tiny counts as zero
+    Bounds(-1e-8, math.inf, 0.0, 0.5),  # acceleration bounds 1e17 apart
+    Bounds(1e12, 2e12, 0.0, math.inf),  # beyond the old cap
+    Bounds(-2.0, 1.0, 0.0, 0.3),
+]
+
+
+def test_peers_are_built_from_the_shared_pieces(paper):
+    from atls.pathfilter import BoundConditioner, PathState, ReferenceHold
+
+    _, s = paper
+    f = SymmetricFilter(1e-3)
+    assert isinstance(f.held, BoundConditioner) and isinstance(f.ref, ReferenceHold)
+    assert isinstance(f.state, PathState)
+    for name in ("dahl_nielsen", "ruckig"):
+        sc = scalers.build(name, _context(s))
+        assert isinstance(sc.held, BoundConditioner) and isinstance(sc.state, PathState)
+
+
+@pytest.mark.parametrize("name", ONLINE)
+def test_online_peer_survives_extreme_bounds(paper, name):
+    """The conditioning the peers used to write for themselves (HeldBounds) missed the wrong-side
+    infinite velocity bound; the shared one covers it, and the huge and tiny values."""
+    e, s = paper
+    sc = scalers.build(name, _context(s))
+    rng = np.random.default_rng(6)
+    seq = [EXTREME[int(i)] for i in rng.integers(0, len(EXTREME), 2000)]
+    sc.kbe = _StubKBE(seq)
+    out = ideal_loop(sc, s.path, e.sample_time, len(seq))
+    assert all(math.isfinite(v) for ps in out for v in (ps.x, ps.xdot, ps.xddot))
+
+
+def test_symmetric_filter_conditions_as_the_atls_filter():
+    """NaN or wrong-side infinite bounds keep the previous value, a non-finite reference is
+    extrapolated (it used to be replaced by the filter's own state): with symmetric bounds the
+    symmetric filter and the ATLS filter are the same filter, sample for sample."""
+    from atls.filter import ATLSFilter
+
+    T = 1e-3
+    f, g = SymmetricFilter(T, 0.2), ATLSFilter(T, 0.2)
+    rng = np.random.default_rng(7)
+    r, rdot = 0.5, 0.3
+    for _ in range(3000):
+        U = float(rng.uniform(0.5, 3.0))
+        b = Bounds(-U, U, float(rng.choice([0.0, math.inf, math.nan])), float(rng.choice([1.0, -math.inf, math.nan])))
+        rr = math.nan if rng.random() < 0.05 else r
+        a, c = f.step(rr, rdot, b), g.step(rr, rdot, b)
+        assert a.infeasible == c.infeasible
+        assert a.xddot == pytest.approx(c.xddot, rel=1e-9, abs=1e-9 * U)
+        r += T * rdot
+    assert f.x == pytest.approx(g.x, abs=1e-9)
+
+
+def test_symmetric_filter_keeps_the_velocity_bound_with_a_huge_range():
+    f = SymmetricFilter(0.01, 0.0, compensated=True)
+    for _ in range(300):
+        f.step(5.0, 0.0, Bounds(-1e9, math.inf, -1.0, 3.0))
+        assert f.xdot <= 3.0 * (1 + 1e-12)

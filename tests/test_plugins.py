@@ -8,8 +8,10 @@ this process, in ``atls`` subprocesses, in the local pool's workers and on Ray's
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import signal
 import shutil
 import socket
 import subprocess
@@ -267,40 +269,52 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _wait_port(port: int, timeout: float = 120.0) -> None:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.5)
+    raise AssertionError(f"nothing listens on 127.0.0.1:{port}")
+
+
 @pytest.mark.slow
 def test_sweep_with_a_plugin_on_a_two_node_ray_cluster(plugin, tmp_path):
-    """A head and a second node on the loopback address (``ray start``), the sweep through ``--address``."""
+    """A head and a second node on the loopback address (``ray start --block``, our own processes:
+    stopping them stops nothing else), the sweep through ``--address``."""
     pytest.importorskip("ray", reason="Ray is not installed (pip install -e '.[ray]'; .ci/run installs it)")
     ray_cli = shutil.which("ray", path=str(Path(sys.executable).parent)) or shutil.which("ray")
     assert ray_cli, "the ray command comes with the ray package"
     port = _free_port()
-    temp = Path(f"/tmp/atls_ray_{os.getpid()}")
-    common = ["--num-cpus", "1", "--disable-usage-stats"]
+    address = f"127.0.0.1:{port}"
+    common = ["--num-cpus", "1", "--disable-usage-stats", "--block"]
     env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
-    head = subprocess.run([ray_cli, "start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port),
-                           "--include-dashboard", "false", "--temp-dir", str(temp), *common],
-                          capture_output=True, text=True, env=env, timeout=180)
+    logs = [open(tmp_path / f"ray_{i}.log", "w") for i in range(2)]
+    nodes = [subprocess.Popen([ray_cli, "start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port),
+                               "--include-dashboard", "false", *common], stdout=logs[0], stderr=subprocess.STDOUT,
+                              env=env, start_new_session=True)]
     try:
-        assert head.returncode == 0, head.stderr
-        node = subprocess.run([ray_cli, "start", "--address", f"127.0.0.1:{port}", *common],
-                              capture_output=True, text=True, env=env, timeout=180)
-        assert node.returncode == 0, node.stderr
+        _wait_port(port)
+        nodes.append(subprocess.Popen([ray_cli, "start", "--address", address, "--node-ip-address", "127.0.0.1",
+                                       *common], stdout=logs[1], stderr=subprocess.STDOUT, env=env,
+                                      start_new_session=True))
         import ray
 
-        ray.init(address=f"127.0.0.1:{port}", logging_level="ERROR", log_to_driver=False)
+        ray.init(address=address, logging_level="ERROR", log_to_driver=False)
         try:
-            for _ in range(60):  # the second node joins within seconds
+            for _ in range(120):  # the second node joins within seconds
                 if len([n for n in ray.nodes() if n["Alive"]]) == 2:
                     break
                 time.sleep(1)
-            assert len([n for n in ray.nodes() if n["Alive"]]) == 2
+            assert len([n for n in ray.nodes() if n["Alive"]]) == 2, (tmp_path / "ray_1.log").read_text()
         finally:
             ray.shutdown()
         cfg = write_config(tmp_path, duration=0.3, sweep=True)
-        proc = atls_cli("sweep", str(cfg), "--backend", "ray", "--address", f"127.0.0.1:{port}", "--out", "runs",
+        proc = atls_cli("sweep", str(cfg), "--backend", "ray", "--address", address, "--out", "runs",
                         "--no-progress", cwd=tmp_path)
         assert proc.returncode == 0, proc.stdout + proc.stderr
-        assert f"Ray at 127.0.0.1:{port}" in proc.stdout
+        assert f"Ray at {address}" in proc.stdout
         from atls.sweep import read_table
 
         rows = read_table(tmp_path / "runs" / "plugged" / "runs.parquet")
@@ -315,5 +329,13 @@ def test_sweep_with_a_plugin_on_a_two_node_ray_cluster(plugin, tmp_path):
                     for r in read_table(tmp_path / "local" / "plugged" / "runs.parquet")), key=key)
         assert a == b
     finally:
-        subprocess.run([ray_cli, "stop", "--force"], capture_output=True, env=env, timeout=120)
-        shutil.rmtree(temp, ignore_errors=True)
+        for proc in reversed(nodes):  # SIGTERM to `ray start --block` stops that node's processes
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGTERM)
+        for proc in nodes:
+            try:
+                proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+        for f in logs:
+            f.close()

@@ -33,14 +33,15 @@ def test_registry_lists_builtin_scalers():
 def test_build_checks_options_against_the_declaration(ctx):
     """A typo or a wrong type in an option given from Python is an error, not silently ignored."""
     e, s, c = ctx
-    with pytest.raises(scalers.OptionError, match="torque_margn: unknown option; known: torque_margin"):
+    with pytest.raises(scalers.OptionError, match="torque_margn: unknown option; known: compensated, torque_margin"):
         scalers.build("atls", c, {"torque_margn": 0.1})
     with pytest.raises(scalers.OptionError, match="torque_margin: must be in"):
         scalers.build("atls", c, {"torque_margin": 1.0})
     with pytest.raises(scalers.OptionError, match="lookahead_grid: must be an integer"):
         scalers.effective("atls_lookahead", {"lookahead_grid": 10.5})
     assert scalers.effective("atls_lookahead", {"stop_at_end": True}) == {
-        "torque_margin": 0.0, "lookahead_margin": 0.1, "lookahead_grid": 2000, "stop_at_end": True}
+        "torque_margin": 0.0, "compensated": True, "lookahead_margin": 0.1, "lookahead_grid": 2000,
+        "stop_at_end": True}
     assert scalers.effective("none") == {}
 
 

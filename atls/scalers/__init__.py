@@ -56,7 +56,7 @@ from atls.timelaws import TimeLaw
 
 __all__ = ["CTTerms", "PathSample", "Scaler", "ScalerContext", "ScalerFactory", "register", "build", "names",
            "options_of", "effective", "unavailable", "REGISTRY", "NO_BOUNDS", "Option", "OptionError",
-           "UnknownName", "TORQUE_MARGIN"]
+           "UnknownName", "TORQUE_MARGIN", "COMPENSATED"]
 
 NO_BOUNDS = Bounds(float("nan"), float("nan"), float("nan"), float("nan"))
 """Logged by scalers that compute no bounds."""
@@ -65,6 +65,11 @@ TORQUE_MARGIN = Option("torque_margin", float, 0.0, "fraction of the torque rang
                        "for the feedback terms and noise (0: the paper's setting)", low=0.0, high=1.0,
                        high_open=True)
 """The option every KBE-based scaler shares."""
+
+COMPENSATED = Option("compensated", bool, True, "keep the filter's state (17) in double-word arithmetic, "
+                     "so that it settles in exactly the minimum number of steps (false: plain doubles, "
+                     "bit for bit atls 0.1, one step late on some long moves)")
+"""The option of the scalers built on the variable-structure filter."""
 
 
 class PathSample(NamedTuple):

@@ -8,15 +8,16 @@ import numpy as np
 
 from atls.bounds import KBE
 from atls.filter import ATLSFilter
-from atls.scalers import TORQUE_MARGIN, PathSample, ScalerContext, register
+from atls.scalers import COMPENSATED, TORQUE_MARGIN, PathSample, ScalerContext, register
 
 
-@register("atls", options=(TORQUE_MARGIN,))
+@register("atls", options=(TORQUE_MARGIN, COMPENSATED))
 class ATLSScaler:
     """Each sample: bounds from the KBE at the filter's state, then one filter step toward r(t).
 
     ``torque_margin`` (default 0, the paper's setting) shrinks the torque range
-    that the KBE converts, keeping that fraction for the feedback and noise.
+    that the KBE converts, keeping that fraction for the feedback and noise;
+    ``compensated`` (default true) is the filter's (:class:`atls.filter.ATLSFilter`).
     """
 
     name = "atls"
@@ -32,7 +33,7 @@ class ATLSScaler:
             torque_margin=options["torque_margin"],
         )
         self.x0 = context.path.x_start
-        self.filter = ATLSFilter(context.T, x0=self.x0)
+        self.filter = ATLSFilter(context.T, x0=self.x0, compensated=options["compensated"])
 
     def reset(self) -> None:
         self.filter.reset(self.x0, 0.0)

@@ -59,7 +59,7 @@ import numpy as np
 
 from atls.filter import Bounds
 from atls.lookahead import DEFAULT_GRID, DEFAULT_MARGIN, controllable_velocity
-from atls.scalers import TORQUE_MARGIN, Option, PathSample, ScalerContext, register
+from atls.scalers import COMPENSATED, TORQUE_MARGIN, Option, PathSample, ScalerContext, register
 from atls.scalers.atls_filter import ATLSScaler
 
 _BISECTIONS = 40
@@ -68,6 +68,7 @@ _BISECTIONS = 40
 
 @register("atls_lookahead", options=(
     TORQUE_MARGIN,
+    COMPENSATED,
     Option("lookahead_margin", float, DEFAULT_MARGIN, "fraction of the KBE's torque range the look-ahead leaves "
            "unused, for the feedback terms and noise", low=0.0, high=1.0, high_open=True),
     Option("lookahead_grid", int, DEFAULT_GRID, "segments of the look-ahead's grid", low=1),

@@ -17,7 +17,9 @@ is then advanced by the double integrator (17), like the ATLS filter's.
 Where the torque bounds leave no room for the velocity bound (braking harder
 than ``U^-`` would be needed), the torque bound wins and the velocity bound is
 left; where ``U^+ < 0`` would reverse the path, the path stops instead
-(``xdot_{k+1} = 0``).  An empty range ``U^+ < U^-`` gets the ATLS filter's midpoint.
+(``xdot_{k+1} = 0``).  An empty range ``U^+ < U^-`` gets the ATLS filter's midpoint;
+the bounds are conditioned and the state advanced as the ATLS filter does
+(:mod:`atls.pathfilter`).
 
 Nothing here knows the clock: after a saturation the motion returns to the
 velocity planned *for the current position*, so time lost is never made up
@@ -34,8 +36,8 @@ from typing import Any
 import numpy as np
 
 from atls.bounds import KBE
-from atls.scalers import PathSample, ScalerContext, register
-from atls.scalers.symmetric import HeldBounds, infeasible_input
+from atls.pathfilter import BoundConditioner, PathState, midpoint_input
+from atls.scalers import TORQUE_MARGIN, PathSample, ScalerContext, register
 from atls.timelaws import TimeLaw
 
 __all__ = ["DahlNielsenScaler", "TimeLawInverse"]
@@ -114,7 +116,7 @@ class TimeLawInverse:
         return tau, rd_c, rdd_c
 
 
-@register("dahl_nielsen", options={"torque_margin": float})
+@register("dahl_nielsen", options=(TORQUE_MARGIN,))
 class DahlNielsenScaler:
     """The velocity planned for the current path position, with the path acceleration clipped to the KBE's bounds.
 
@@ -129,12 +131,21 @@ class DahlNielsenScaler:
         self.kbe = KBE(context.dynamics, context.path, context.limits, context.kp, context.kv,
                        torque_margin=float(options.get("torque_margin", 0.0)))
         self.profile = TimeLawInverse(context.timelaw, self.T)
-        self.held = HeldBounds()
+        self.held = BoundConditioner()
+        self.state = PathState()
         self.x0 = context.path.x_start
         self.reset()
 
+    @property
+    def x(self) -> float:
+        return self.state.x
+
+    @property
+    def xdot(self) -> float:
+        return self.state.xdot
+
     def reset(self) -> None:
-        self.x, self.xdot = float(self.x0), 0.0
+        self.state.reset(float(self.x0), 0.0)
         self.lag = 0.0
         self.profile.reset()
         self.held.reset()
@@ -142,7 +153,7 @@ class DahlNielsenScaler:
     def sample(self, k: int, t: float, q: np.ndarray, qdot: np.ndarray) -> PathSample:
         T, x, xdot = self.T, self.x, self.xdot
         bounds = self.kbe.evaluate(x, xdot, q, qdot)
-        u_min, u_max, v_min, v_max = self.held(bounds)
+        u_min, u_max, v_min, v_max = self.held(*map(float, bounds))
         tau, v_p, a_p = self.profile(x)
         self.lag = t - tau
         u = a_p + (v_p - xdot) / T
@@ -160,8 +171,7 @@ class DahlNielsenScaler:
                 u = lo_v  # U^+ < -xdot / T: stop rather than run the path backwards
         else:
             infeasible = True
-            u = infeasible_input(u_min, u_max, xdot, v_min, v_max, T)
-        self.x = x + T * xdot + 0.5 * T * T * u  # (17)
-        self.xdot = xdot + T * u
+            u = midpoint_input(u_min, u_max, xdot, v_min, v_max, T)
+        self.state.advance(u, T)  # (17)
         r, rdot, _ = self.timelaw.evaluate(t)
         return PathSample(x, xdot, u, r, rdot, bounds, infeasible, self.kbe.terms())

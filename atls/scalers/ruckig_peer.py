@@ -22,13 +22,15 @@ Cases Ruckig cannot take, and what is done instead:
   close for the change of velocity it asks; Ruckig raises): the velocity
   interface toward the target velocity (``unreachable`` counts these cycles);
 * ``U^+ <= 0`` or ``U^- >= 0`` (Ruckig needs ``U^- <= 0 <= U^+``, both nonzero):
-  the limits are widened to contain zero by ``ZERO_MARGIN`` and the resulting
-  acceleration is clipped back into ``[U^-, U^+]`` (the ATLS filter's rule);
+  the limits are widened to contain zero (:func:`atls.pathfilter.widen_to_zero`)
+  and the resulting acceleration is clipped back into ``[U^-, U^+]`` (the ATLS
+  filter's rule);
 * ``U^+ < U^-``: the ATLS filter's midpoint, no Ruckig call;
 * if the velocity interface fails too, the acceleration toward the target
   velocity, clipped (``errors`` counts these cycles).
 
-Bounds are conditioned as for the ATLS filter (:class:`atls.scalers.symmetric.HeldBounds`).
+Bounds are conditioned as for the ATLS filter, and the state is advanced by (17)
+where Ruckig's state is not taken, both from :mod:`atls.pathfilter`.
 """
 
 from __future__ import annotations
@@ -40,14 +42,13 @@ import numpy as np
 from ruckig import ControlInterface, InputParameter, OutputParameter, Ruckig, RuckigError
 
 from atls.bounds import KBE
-from atls.filter import ZERO_MARGIN
-from atls.scalers import PathSample, ScalerContext, register
-from atls.scalers.symmetric import HeldBounds, infeasible_input
+from atls.pathfilter import BoundConditioner, PathState, clip, midpoint_input, widen_to_zero
+from atls.scalers import TORQUE_MARGIN, PathSample, ScalerContext, register
 
 __all__ = ["RuckigScaler"]
 
 
-@register("ruckig", options={"torque_margin": float})
+@register("ruckig", options=(TORQUE_MARGIN,))
 class RuckigScaler:
     """One Ruckig update per sample toward ``(r, rdot)`` clipped into the cycle's limits.
 
@@ -67,12 +68,29 @@ class RuckigScaler:
         self.inp.max_jerk = [math.inf]
         self.inp.current_acceleration = [0.0]  # irrelevant with infinite jerk
         self.inp.target_acceleration = [0.0]
-        self.held = HeldBounds()
+        self.held = BoundConditioner()
+        self.state = PathState()
         self.x0 = context.path.x_start
         self.reset()
 
+    @property
+    def x(self) -> float:
+        return self.state.x
+
+    @x.setter
+    def x(self, value: float) -> None:
+        self.state.reset(float(value), self.state.xdot)
+
+    @property
+    def xdot(self) -> float:
+        return self.state.xdot
+
+    @xdot.setter
+    def xdot(self, value: float) -> None:
+        self.state.reset(self.state.x, float(value))
+
     def reset(self) -> None:
-        self.x, self.xdot = float(self.x0), 0.0
+        self.state.reset(float(self.x0), 0.0)
         self.held.reset()
         self.otg.reset()
         self.unreachable = 0
@@ -115,15 +133,13 @@ class RuckigScaler:
     def sample(self, k: int, t: float, q: np.ndarray, qdot: np.ndarray) -> PathSample:
         T, x, xdot = self.T, self.x, self.xdot
         bounds = self.kbe.evaluate(x, xdot, q, qdot)
-        u_min, u_max, v_min, v_max = self.held(bounds)
+        u_min, u_max, v_min, v_max = self.held(*map(float, bounds))
         r, rdot, _ = self.timelaw.evaluate(t)
         infeasible = False
         new = None
         if u_min <= u_max:
-            v_target = v_max if rdot > v_max else (v_min if rdot < v_min else rdot)
-            margin = ZERO_MARGIN * max(abs(u_min), abs(u_max), 1.0)
-            lo = u_min if u_min < -margin else -margin
-            hi = u_max if u_max > margin else margin
+            v_target = clip(rdot, v_min, v_max)
+            lo, hi = widen_to_zero(u_min, u_max)
             new = self._plan(x, xdot, r, v_target, lo, hi, v_min, v_max)
             if new is None:
                 u = (v_target - xdot) / T
@@ -134,10 +150,9 @@ class RuckigScaler:
                 new = None
         else:
             infeasible = True
-            u = infeasible_input(u_min, u_max, xdot, v_min, v_max, T)
+            u = midpoint_input(u_min, u_max, xdot, v_min, v_max, T)
         if new is None:
-            self.x = x + T * xdot + 0.5 * T * T * u  # (17)
-            self.xdot = xdot + T * u
+            self.state.advance(u, T)  # (17)
         else:
-            self.x, self.xdot = new
+            self.state.reset(*new)
         return PathSample(x, xdot, u, r, rdot, bounds, infeasible, self.kbe.terms())

@@ -30,78 +30,34 @@ largest symmetric sub-range.  The velocity range is kept as the KBE gives it,
 ``[0, xdot^+]`` (the velocity bounds of the filter already enter relative to
 ``rdot``, so they need not be symmetric).
 
-Degenerate bounds are conditioned as the ATLS filter conditions them (module
-docstring of :mod:`atls.filter`), by :class:`HeldBounds` and :func:`infeasible_input`,
-which the other peers reuse: a NaN bound keeps its previous value, infinite
-acceleration bounds are capped at ``ACCEL_CAP``, an empty velocity range is
-raised to ``v_min``; an empty acceleration range (``U^+ < U^-``) gives the
-midpoint, kept inside the velocity range.  A range that excludes zero
-(``U^+ <= 0`` or ``U^- >= 0``) has no symmetric sub-range: ``U`` is then
-``ZERO_MARGIN`` times the range's magnitude and the output is clipped back
-into ``[U^-, U^+]``, which is the ATLS filter's own treatment of that case.
+Everything but the law is the ATLS filter's own, from :mod:`atls.pathfilter`:
+the bound conditioning (NaN keeps the previous value, and so on), the reference
+hold, the midpoint for an empty range (``U^+ < U^-``), the velocity guard and
+the double-word state update (17).  A range that excludes zero (``U^+ <= 0`` or
+``U^- >= 0``) has no symmetric sub-range: ``U`` is then
+:func:`atls.pathfilter.zero_margin` and the output is clipped back into
+``[U^-, U^+]``, which is the ATLS filter's own treatment of that case.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any, NamedTuple
+from typing import Any
 
-
-from atls.filter import ACCEL_CAP, ZERO_MARGIN, Bounds
+from atls.filter import FAR, Bounds, Sample
+from atls.pathfilter import (
+    BoundConditioner, CompensatedState, PathState, ReferenceHold, clip, far_input, keep_velocity, midpoint_input,
+    zero_margin,
+)
 from atls.scalers.atls_filter import ATLSScaler
-from atls.scalers import ScalerContext, register
+from atls.scalers import COMPENSATED, TORQUE_MARGIN, ScalerContext, register
 
-__all__ = ["SymmetricScaler", "SymmetricFilter", "symmetric_law", "HeldBounds", "infeasible_input", "Step"]
+__all__ = ["SymmetricScaler", "SymmetricFilter", "symmetric_law", "Step"]
 
 _INF = math.inf
 
-
-class Step(NamedTuple):
-    """One sample of a path-space scaler: ``(x_k, xdot_k, u_k)`` and whether ``U^+ < U^-``."""
-
-    x: float
-    xdot: float
-    xddot: float
-    infeasible: bool = False
-
-
-class HeldBounds:
-    """The ATLS filter's conditioning of one sample's bounds, for the peers that use the KBE.
-
-    ``__call__(bounds) -> (u_min, u_max, v_min, v_max)``: NaN keeps the previous
-    value (initially ``0, 0, -inf, inf``), acceleration bounds are capped at
-    ``+-ACCEL_CAP``, ``v_max < v_min`` becomes ``v_min``.
-    """
-
-    __slots__ = ("last",)
-
-    def __init__(self) -> None:
-        self.last = Bounds(0.0, 0.0, -_INF, _INF)
-
-    def reset(self) -> None:
-        self.last = Bounds(0.0, 0.0, -_INF, _INF)
-
-    def __call__(self, bounds: Bounds) -> tuple[float, float, float, float]:
-        last = self.last
-        u_min = bounds[0] if bounds[0] == bounds[0] else last[0]
-        u_max = bounds[1] if bounds[1] == bounds[1] else last[1]
-        v_min = bounds[2] if bounds[2] == bounds[2] else last[2]
-        v_max = bounds[3] if bounds[3] == bounds[3] else last[3]
-        self.last = Bounds(u_min, u_max, v_min, v_max)
-        u_min = -ACCEL_CAP if u_min < -ACCEL_CAP else (ACCEL_CAP if u_min > ACCEL_CAP else u_min)
-        u_max = ACCEL_CAP if u_max > ACCEL_CAP else (-ACCEL_CAP if u_max < -ACCEL_CAP else u_max)
-        if v_max < v_min:
-            v_max = v_min
-        return u_min, u_max, v_min, v_max
-
-
-def infeasible_input(u_min: float, u_max: float, xdot: float, v_min: float, v_max: float, T: float) -> float:
-    """The ATLS filter's answer to ``U^+ < U^-``: the midpoint, clipped so that
-    ``xdot_{k+1}`` stays in ``[v_min, v_max]``."""
-    u = 0.5 * (u_min + u_max)
-    lo = (v_min - xdot) / T
-    hi = (v_max - xdot) / T
-    return lo if u < lo else (hi if u > hi else u)
+Step = Sample
+"""One sample of the symmetric filter: the ATLS filter's :class:`atls.filter.Sample`."""
 
 
 def symmetric_law(y: float, ydot: float, rdot: float, U: float, v_min: float, v_max: float, T: float) -> float:
@@ -110,6 +66,8 @@ def symmetric_law(y: float, ydot: float, rdot: float, U: float, v_min: float, v_
     ``y = x - r``, ``ydot = xdot - rdot`` with ``rdot`` already saturated by (31).
     Returns ``u`` in ``[-U, U]``.
     """
+    if y > FAR or y < -FAR:
+        return far_input(y, ydot, rdot, -U, U, v_min, v_max, T)
     TU = T * U
     # (20)-(23) with U^- = -U, U^+ = U: the transformed velocity bounds.
     if v_max == _INF:
@@ -139,42 +97,59 @@ def symmetric_law(y: float, ydot: float, rdot: float, U: float, v_min: float, v_
 
 
 class SymmetricFilter:
-    """The symmetric filter as a tracker of ``(r, rdot)``: state ``(x, xdot)``, one ``step`` per sample."""
+    """The symmetric filter as a tracker of ``(r, rdot)``: state ``(x, xdot)``, one ``step`` per sample.
 
-    __slots__ = ("T", "x", "xdot", "held")
+    Only the law and the range it is given differ from :class:`atls.filter.PyCore`
+    (``compensated`` as there).
+    """
 
-    def __init__(self, T: float, x0: float = 0.0) -> None:
+    __slots__ = ("T", "state", "ref", "held")
+
+    def __init__(self, T: float, x0: float = 0.0, compensated: bool = True) -> None:
         self.T = float(T)
-        self.held = HeldBounds()
+        self.state = CompensatedState() if compensated else PathState()
+        self.ref = ReferenceHold()
+        self.held = BoundConditioner()
         self.reset(x0)
 
     def reset(self, x0: float = 0.0, xdot0: float = 0.0) -> None:
-        self.x, self.xdot = float(x0), float(xdot0)
+        self.state.reset(float(x0), float(xdot0))
+        self.ref.reset()
         self.held.reset()
 
-    def step(self, r: float, rdot: float, bounds: Bounds) -> Step:
-        T, x, xdot = self.T, self.x, self.xdot
-        u_min, u_max, v_min, v_max = self.held(bounds)
-        if not (math.isfinite(r) and math.isfinite(rdot)):
-            r, rdot = x, 0.0
-        rdot = v_max if rdot > v_max else (v_min if rdot < v_min else rdot)  # (31)
+    @property
+    def x(self) -> float:
+        return self.state.x
+
+    @property
+    def xdot(self) -> float:
+        return self.state.xdot
+
+    def step(self, r: float, rdot: float, bounds: Bounds, /) -> Sample:
+        T = self.T
+        st = self.state
+        x, xdot = st.x, st.xdot
+        r, rdot = self.ref(float(r), float(rdot), x, T)
+        u_min, u_max, v_min, v_max = self.held(*map(float, bounds))
+        rdot = clip(rdot, v_min, v_max)  # (31)
+        y, ydot = st.error(r, rdot)
         infeasible = False
         if u_min < 0.0 < u_max:
             U = -u_min if -u_min < u_max else u_max  # the symmetric bound min(|U^-|, U^+)
-            u = symmetric_law(x - r, xdot - rdot, rdot, U, v_min, v_max, T)
+            u = symmetric_law(y, ydot, rdot, U, v_min, v_max, T)
+            u = keep_velocity(u, xdot, rdot, -U, U, v_min, v_max, T)
         elif u_min <= u_max:
-            U = ZERO_MARGIN * max(abs(u_min), abs(u_max), 1.0)
-            u = symmetric_law(x - r, xdot - rdot, rdot, U, v_min, v_max, T)
-            u = u_min if u < u_min else (u_max if u > u_max else u)
+            U = zero_margin(u_min, u_max)
+            u = clip(symmetric_law(y, ydot, rdot, U, v_min, v_max, T), u_min, u_max)
+            u = keep_velocity(u, xdot, rdot, u_min, u_max, v_min, v_max, T)
         else:
             infeasible = True
-            u = infeasible_input(u_min, u_max, xdot, v_min, v_max, T)
-        self.x = x + T * xdot + 0.5 * T * T * u  # (17)
-        self.xdot = xdot + T * u
-        return Step(x, xdot, u, infeasible)
+            u = midpoint_input(u_min, u_max, xdot, v_min, v_max, T)
+        st.advance(u, T)  # (17)
+        return Sample(x, xdot, u, infeasible)
 
 
-@register("symmetric", options={"torque_margin": float})
+@register("symmetric", options=(TORQUE_MARGIN, COMPENSATED))
 class SymmetricScaler(ATLSScaler):
     """The ``atls`` scaler with the symmetric filter in place of the asymmetric one:
     KBE bounds at the filter's state, then one step toward r(t) (``torque_margin`` as for ``atls``)."""
@@ -183,7 +158,7 @@ class SymmetricScaler(ATLSScaler):
 
     def __init__(self, context: ScalerContext, options: dict[str, Any]) -> None:
         super().__init__(context, options)
-        self.filter = SymmetricFilter(context.T, self.x0)
+        self.filter = SymmetricFilter(context.T, self.x0, compensated=options["compensated"])
 
     def reset(self) -> None:
         self.filter.reset(self.x0)
