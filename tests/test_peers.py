@@ -21,7 +21,7 @@ from atls.filter import Bounds, control_law
 from atls.robots import InverseDynamics
 from atls.prepare import prepare
 from atls.run import run
-from atls.scalers.dahl_nielsen import TimeLawInverse
+from atls.timelaws import TimeLawInverse
 from atls.scalers.symmetric import SymmetricFilter, symmetric_law
 from atls.lookahead import path_dynamics
 from atls.scalers.toppra_peer import _torque_residual, time_optimal_profile

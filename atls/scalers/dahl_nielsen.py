@@ -30,7 +30,6 @@ is skipped, since ``tau`` is the end of the stretch.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -38,82 +37,9 @@ import numpy as np
 from atls.bounds import KBE
 from atls.pathfilter import BoundConditioner, PathState, midpoint_input
 from atls.scalers import TORQUE_MARGIN, PathSample, ScalerContext, register
-from atls.timelaws import TimeLaw
+from atls.timelaws import TimeLawInverse
 
-__all__ = ["DahlNielsenScaler", "TimeLawInverse"]
-
-
-class TimeLawInverse:
-    """``tau(x) = sup{tau in [0, t_end] : r(tau) <= x}`` for a nondecreasing time-law,
-    with ``(rdot, rddot)`` there: the velocity profile over the path.
-
-    Calls are expected with nondecreasing x (the path never runs back), so the
-    search starts from the last answer: a bracket grown by doubling, then
-    Newton steps kept inside it (bisection where Newton would leave it or
-    ``rdot = 0``).  Typically two or three evaluations of r per call.
-    """
-
-    def __init__(self, timelaw: TimeLaw, T: float) -> None:
-        self.timelaw = timelaw
-        self.t_end = float(timelaw.t_end)
-        self.r_end = float(timelaw.r_end)
-        self.step0 = float(T)
-        self.tol = 1e-12 * max(1.0, self.t_end)
-        self.reset()
-
-    def reset(self) -> None:
-        self.tau = 0.0
-
-    def __call__(self, x: float) -> tuple[float, float, float]:
-        """``(tau, v_p, a_p)`` at path position x."""
-        ev = self.timelaw.evaluate
-        t_end = self.t_end
-        if x >= self.r_end:
-            self.tau = t_end
-            return t_end, 0.0, 0.0
-        lo = self.tau
-        r_lo, rd_lo, rdd_lo = ev(lo)
-        if r_lo > x:  # x went back (not expected): restart from the beginning
-            lo = 0.0
-            r_lo, rd_lo, rdd_lo = ev(lo)
-            if r_lo > x:
-                self.tau = 0.0
-                return 0.0, rd_lo, rdd_lo
-        # bracket [lo, hi] with r(lo) <= x < r(hi)
-        step = self.step0
-        if rd_lo > 0.0:
-            step = max(step, 2.0 * (x - r_lo) / rd_lo)
-        hi = min(lo + step, t_end)
-        r_hi, rd_hi, rdd_hi = ev(hi)
-        while r_hi <= x and hi < t_end:
-            lo, r_lo, rd_lo, rdd_lo = hi, r_hi, rd_hi, rdd_hi
-            step *= 2.0
-            hi = min(lo + step, t_end)
-            r_hi, rd_hi, rdd_hi = ev(hi)
-        if r_hi <= x:  # r reaches x only at its end
-            self.tau = t_end
-            return t_end, 0.0, 0.0
-        # Newton inside the bracket from the side with the larger slope
-        tau, r_c, rd_c, rdd_c = (lo, r_lo, rd_lo, rdd_lo) if rd_lo >= rd_hi else (hi, r_hi, rd_hi, rdd_hi)
-        for _ in range(100):
-            nxt = tau + (x - r_c) / rd_c if rd_c > 0.0 else math.nan
-            if not lo < nxt < hi:
-                nxt = 0.5 * (lo + hi)
-            tau = nxt
-            r_c, rd_c, rdd_c = ev(tau)
-            if r_c <= x:
-                lo, r_lo, rd_lo, rdd_lo = tau, r_c, rd_c, rdd_c
-            else:
-                hi, r_hi, rd_hi, rdd_hi = tau, r_c, rd_c, rdd_c
-            if abs(r_c - x) <= 1e-14 * max(1.0, abs(x)) and rd_c > 0.0:
-                break  # a simple crossing, found to rounding
-            if hi - lo <= self.tol:
-                # converged by bracketing (a plateau or a kink): take the right-hand
-                # values, which are the ones the motion continues with
-                tau, r_c, rd_c, rdd_c = hi, r_hi, rd_hi, rdd_hi
-                break
-        self.tau = lo
-        return tau, rd_c, rdd_c
+__all__ = ["DahlNielsenScaler"]
 
 
 @register("dahl_nielsen", options=(TORQUE_MARGIN,))
