@@ -154,7 +154,7 @@ def velocity_bound_left(log, path, limits, tol: float = VELOCITY_LEAVE_TOL) -> d
 def lag_figures(log, timelaw) -> dict[str, Any]:
     """The delay of the path motion behind the nominal time-law, ``lag_k = t_k - r^{-1}(x_k)``:
     ``lag_max`` while r runs, ``lag_at_r_end`` when r reaches its end (a negative lag: ahead of r)."""
-    from atls.scalers.dahl_nielsen import TimeLawInverse
+    from atls.timelaws import TimeLawInverse
 
     inv = TimeLawInverse(timelaw, log.T)
     t_end = timelaw.t_end
