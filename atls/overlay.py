@@ -10,11 +10,13 @@ import numpy as np
 from atls.outputs import atomic_path
 from atls.units import units_of
 
-__all__ = ["overlay_figure"]
+__all__ = ["overlay_figure", "make_overlay_figure"]
 
 
-def overlay_figure(final: Path, results: Sequence, prepared) -> Path:
-    """x(t) of every run against r(t); xdot against xdot_max; the tracking error."""
+def make_overlay_figure(results: Sequence, prepared):
+    """The overlay as a matplotlib figure: x(t) of every run against r(t), drawn above them;
+    xdot against xdot_max; the tracking error (log scale).  Axes in the path's unit and the
+    robot's joint unit (:func:`atls.units.units_of`)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -57,6 +59,12 @@ def overlay_figure(final: Path, results: Sequence, prepared) -> Path:
         ax.grid(True, alpha=0.3)
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8, frameon=False)
     fig.subplots_adjust(left=0.08, right=0.78, top=0.95, bottom=0.06, hspace=0.12)
+    return fig
+
+
+def overlay_figure(final: Path, results: Sequence, prepared) -> Path:
+    """Write :func:`make_overlay_figure` to ``final`` (PNG, atomically)."""
+    fig = make_overlay_figure(results, prepared)
     with atomic_path(final) as tmp:
         fig.savefig(tmp, format="png", dpi=120)
     return Path(final)

@@ -2,18 +2,21 @@
 
 ``record_experiment(rrd_path, experiment_name, results, setup)`` writes all the
 runs of one experiment into a single ``.rrd`` file, with a default blueprint
-stored inside it (one tab per run), so that ``rerun file.rrd`` opens ready to read.
+stored inside it (one tab per run and a compare tab, see :mod:`atls.blueprint`), so
+that ``rerun file.rrd`` opens ready to read.
 
 Entities, per run ``runs/<run name>/``:
 
-* ``timelaw/x``      ``[x, r]``
+* ``timelaw/x``      ``[x]`` and ``timelaw/r`` ``[r]`` (apart, so that the compare tab can
+  show every run's x and one r)
 * ``timelaw/xdot``   ``[xdot, xdot_max]`` (``[xdot]`` alone when the scaler has no bounds)
 * ``timelaw/xddot``  ``[xddot, U_min, U_max]`` (U bounds clipped to a display range where
   they are infinite, see :func:`display_clip`; ``[xddot]`` alone without bounds)
 * ``joints/tau/applied`` ``tau_i`` (the saturated command sent to the motors),
   ``joints/tau/command`` the unsaturated command (8), ``joints/tau/bounds`` the bounds (6)
   as two-row lines; ``joints/qdot/actual`` and ``joints/qdot/bounds`` likewise for (7)
-* ``error``          ``||q_d - q||`` (true q)
+* ``error``          ``||q_d - q||`` (true q); ``error_log10`` its log10 (floored at
+  :data:`ERROR_FLOOR`), for the compare tab's log plot
 * ``saturation``     0/1 series: torque command beyond its bound, joint velocity clipped,
   empty acceleration range
 * ``metrics``        the run's metrics, a static markdown document
@@ -22,6 +25,14 @@ Entities, per run ``runs/<run name>/``:
   moving along it over time
 * ``robot/<body>``   one ``Transform3D`` per MuJoCo body over time (about 100 Hz), with the
   body's geoms as static children ``robot/<body>/<geom>``
+
+With more than one run, ``/timelaw/r`` holds the first run's r once more, at the top level: the
+compare tab draws it from there, above the runs (the viewer draws a plot's entities in path order).
+
+The 0/1 flags and the tracking error are drawn with the ``Max`` aggregation: zoomed out, a
+pixel that holds a saturated sample shows 1 (the viewer's default averages it to 0.5).
+The two line strips in the plane start at the same point, where their labels would lie on
+top of each other: they are hidden (``show_labels=False``; the view's title says the colours).
 
 Every time series is on the ``time`` timeline (a duration, the log's sample time) and
 is sent with ``send_columns``: one call per entity.  The file is written to a
@@ -49,11 +60,13 @@ import rerun as rr  # noqa: E402
 import rerun.blueprint as rrb  # noqa: E402
 from rerun.error_utils import RerunWarning  # noqa: E402
 
+from atls.blueprint import ERROR_LOG10, JOINT_COLORS, NOMINAL_R, TIMELINE, build_blueprint, joint_color_key, rgb
 from atls.display import display_clip, has_bounds
 from atls.errors import WriteError, last_line
 from atls.robot_view import body_entities, body_poses, log_robot_geometry, moving_bodies, site_positions, tool_site, visual_model
 from atls.metrics import TORQUE_TOL
 from atls.outputs import atomic_path
+from atls.units import units_of
 
 __all__ = [
     "record_experiment",
@@ -64,23 +77,17 @@ __all__ = [
     "RECORDING_FPS",
 ]
 
-TIMELINE = "time"
-"""Name of the (duration) timeline every series is logged on."""
-
 RECORDING_FPS = 100.0
 """Rate of the 3D robot poses and the moving point in the plane (decimated from the log)."""
 
 PATH_POINTS = 721
 """Samples of the reference path ``Gamma(x)`` drawn in the plane."""
 
-# Colours (RGB): signal first, then reference and bounds.
-_BLUE = (31, 119, 180)
-_ORANGE = (255, 127, 14)
-_GREEN = (44, 160, 44)
-_RED = (214, 39, 40)
-_PURPLE = (148, 103, 189)
-_GREY = (127, 127, 127)
-_JOINT_COLORS = [_BLUE, _ORANGE, _GREEN, _PURPLE, (140, 86, 75), (227, 119, 194), (188, 189, 34)]
+ERROR_FLOOR = 1e-12
+"""Tracking errors below this (0 at the first sample) are logged as it in ``error_log10``."""
+
+# Colours (the names the blueprint's view titles use): signal first, then reference and bounds.
+_BLUE, _ORANGE, _GREEN, _RED, _PURPLE, _GREY = (rgb(c) for c in ("blue", "orange", "green", "red", "purple", "grey"))
 
 
 # --- the plane: where the path is drawn ------------------------------------------------
@@ -121,9 +128,12 @@ def _joint_labels(setup) -> list[str]:
 
 
 def _series_style(names: Sequence[str], colors: Sequence[tuple[int, int, int]],
-                  widths: Sequence[float] | None = None) -> rr.SeriesLines:
+                  widths: Sequence[float] | None = None, aggregation: str | None = None) -> rr.SeriesLines:
+    """Names, colours and widths of a K-column series; ``aggregation`` is how the viewer
+    combines the samples that fall in one pixel when zoomed out (its default,
+    ``MinMaxAverage``, turns a 0/1 flag that toggles within a pixel into 0.5)."""
     return rr.SeriesLines(names=list(names), colors=[list(c) for c in colors],
-                          widths=list(widths) if widths is not None else None)
+                          widths=list(widths) if widths is not None else None, aggregation_policy=aggregation)
 
 
 def _md_value(v) -> str:
@@ -140,16 +150,17 @@ def _md_value(v) -> str:
 
 def _metrics_markdown(result, notes: Iterable[str]) -> str:
     spec = result.spec
-    lines = [f"# Run `{spec.name}`", "",
-             f"* scaler: `{spec.scaler}`" + (f", options `{spec.options}`" if spec.options else ""),
-             f"* noise: {spec.noise.describe() if spec.noise is not None else 'none'}",
-             f"* simulated in {result.wall_s:.3f} s wall-clock", "",
-             "| metric | value |", "|---|---|"]
+    # One line of prose, not a heading and a list: the panel is a third of a column high.
+    lines = [f"**Run `{spec.name}`**: scaler `{spec.scaler}`"
+             + (f", options `{spec.options}`" if spec.options else "")
+             + f"; noise: {spec.noise.describe() if spec.noise is not None else 'none'}"
+             + f"; simulated in {result.wall_s:.3f} s wall-clock", ""]
+    # The notes (what the colours mean) before the long table, where a reader sees them
+    # without scrolling.
+    lines += [f"* {n}" for n in notes]
+    lines += ["", "| metric | value |", "|---|---|"]
     for k, v in result.metrics.as_dict().items():
         lines.append(f"| {k} | {_md_value(v)} |")
-    notes = list(notes)
-    if notes:
-        lines += ["", "## Notes", ""] + [f"* {n}" for n in notes]
     return "\n".join(lines) + "\n"
 
 
@@ -183,12 +194,14 @@ class _RunRecorder:
         self.idx = idx  # decimated samples for the 3D robot and the moving point
         self.times_dec = [rr.TimeColumn(TIMELINE, duration=self.t[idx])]
 
-    def series(self, path: str, values: np.ndarray, names: Sequence[str], colors, widths=None) -> None:
+    def series(self, path: str, values: np.ndarray, names: Sequence[str], colors, widths=None,
+               aggregation: str | None = None) -> None:
+        """One K-column time series (every sample) and its static style."""
         values = np.ascontiguousarray(values, dtype=float)
         if values.ndim == 1:
             values = values[:, None]
         self.rec.send_columns(f"{self.base}/{path}", indexes=self.times, columns=rr.Scalars.columns(scalars=values))
-        self.rec.log(f"{self.base}/{path}", _series_style(names, colors, widths), static=True)
+        self.rec.log(f"{self.base}/{path}", _series_style(names, colors, widths, aggregation), static=True)
 
     def constant(self, path: str, values: np.ndarray, names: Sequence[str], colors) -> None:
         """Constant lines over the run: two rows, at the first and the last sample."""
@@ -201,7 +214,10 @@ class _RunRecorder:
     def timelaw(self) -> None:
         """x and r, xdot and its bound, xddot and the U bounds."""
         log = self.log
-        self.series("timelaw/x", np.column_stack([log.x, log.r]), ["x", "r"], [_BLUE, _RED])
+        # r wider than x: the viewer draws r first (path order), and where x follows r exactly
+        # (no scaling) r still shows around it.
+        self.series("timelaw/x", log.x, ["x"], [_BLUE], [1.5])
+        self.series("timelaw/r", log.r, ["r"], [_RED], [3.5])
         if not has_bounds(log):
             self.series("timelaw/xdot", log.xdot, ["xdot"], [_BLUE])
             self.series("timelaw/xddot", log.xddot, ["xddot"], [_BLUE])
@@ -220,7 +236,7 @@ class _RunRecorder:
         """Joint torques and velocities with their bounds."""
         log, limits, n = self.log, self.setup.robot.limits, self.log.n
         jl = _joint_labels(self.setup)
-        jcol = [_JOINT_COLORS[i % len(_JOINT_COLORS)] for i in range(n)]
+        jcol = [rgb(JOINT_COLORS[i % len(JOINT_COLORS)]) for i in range(n)]
         self.series("joints/tau/applied", log.tau, [f"tau_{j}" for j in jl], jcol, [2.0] * n)
         self.series("joints/tau/command", log.tau_cmd, [f"tau_cmd_{j} (unsaturated)" for j in jl],
                     [tuple(int(0.55 * c + 0.45 * 255) for c in col) for col in jcol], [1.0] * n)
@@ -229,26 +245,35 @@ class _RunRecorder:
         self.series("joints/qdot/actual", log.qdot, [f"qdot_{j}" for j in jl], jcol, [2.0] * n)
         self.constant("joints/qdot/bounds", np.concatenate([limits.qdot_min, limits.qdot_max]),
                       [f"qdot_min_{j}" for j in jl] + [f"qdot_max_{j}" for j in jl], [_GREY] * (2 * n))
+        self.notes.append(f"joint colours in the torque and velocity plots: {joint_color_key(jl)}; thick: "
+                          "applied torque or actual velocity, light: unsaturated torque command, grey: bounds")
 
     def tracking(self) -> None:
         """The tracking error and the saturations."""
         log, limits = self.log, self.setup.robot.limits
-        self.series("error", np.linalg.norm(log.q_d - log.q, axis=1), ["||q_d - q||"], [_BLUE])
+        err = np.linalg.norm(log.q_d - log.q, axis=1)
+        self.series("error", err, ["||q_d - q||"], [_BLUE], aggregation="Max")
+        with np.errstate(invalid="ignore"):  # NaN stays NaN (a gap in the plot)
+            self.series(ERROR_LOG10, np.log10(np.maximum(err, ERROR_FLOOR)), ["log10 ||q_d - q||"], [_BLUE],
+                        aggregation="Max")
         over = np.maximum(log.tau_cmd - limits.tau_max, limits.tau_min - log.tau_cmd)
         tau_sat = (over > TORQUE_TOL * np.maximum(limits.tau_max, -limits.tau_min)).any(axis=1)
         sat = np.column_stack([tau_sat, log.vel_clipped > 0, log.infeasible]).astype(float)
         self.series("saturation", sat, ["torque saturated", "velocity clipped", "infeasible (U_max < U_min)"],
-                    [_RED, _ORANGE, _PURPLE])
+                    [_RED, _ORANGE, _PURPLE], aggregation="Max")
 
     def plane(self, plane: PlaneProjection) -> None:
         """The path in the plane: the reference, the travelled path, the moving point."""
         rec, base, idx = self.rec, self.base, self.idx
         ref2 = plane.project(_path_points(self.setup.path))
         act2 = plane.project(self.log.q)
+        # Both strips start at the same point, where the viewer would draw their labels on top
+        # of each other: the labels stay for hovering, the view's title says the colours.
         rec.log(f"{base}/plane/reference", rr.LineStrips2D([ref2], colors=[_RED], radii=[0.002],
-                                                           labels=["reference Gamma(x)"]), static=True)
+                                                           labels=["reference Gamma(x)"], show_labels=False),
+                static=True)
         rec.log(f"{base}/plane/actual", rr.LineStrips2D([act2[idx]], colors=[_BLUE], radii=[0.002],
-                                                        labels=["actual q"]), static=True)
+                                                        labels=["actual q"], show_labels=False), static=True)
         rec.send_columns(f"{base}/plane/robot", indexes=self.times_dec, columns=rr.Points2D.columns(positions=act2[idx]))
         rec.log(f"{base}/plane/robot", rr.Points2D.from_fields(colors=[_BLUE], radii=[0.012]), static=True)
         self.notes.append(f"path in the plane: {plane.labels[0]} to the right, {plane.labels[1]} downwards "
@@ -297,42 +322,70 @@ def _record_run(rec: rr.RecordingStream, result, setup, plane: PlaneProjection |
     r.metrics()
 
 
-# --- blueprint --------------------------------------------------------------------------
+def _record_nominal_r(rec: rr.RecordingStream, first) -> None:
+    """r(t) once more, the first run's, at :data:`atls.blueprint.NOMINAL_R`: the compare tab
+    draws it from there, above the runs (the viewer draws entities in path order)."""
+    log = first.log
+    if log is None or not log.length:
+        return
+    rec.send_columns(NOMINAL_R, indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(log.t, dtype=float))],
+                     columns=rr.Scalars.columns(scalars=np.asarray(log.r, dtype=float)[:, None]))
+    rec.log(NOMINAL_R, _series_style(["r"], [rgb("black")], [1.5]), static=True)
 
 
-def _run_tab(name: str, with_plane: bool) -> rrb.Container:
-    base = f"/runs/{name}"
-    plots = rrb.Grid(
-        rrb.TimeSeriesView(origin=f"{base}/timelaw/x", name="x and r"),
-        rrb.TimeSeriesView(origin=f"{base}/timelaw/xdot", name="xdot and xdot_max"),
-        rrb.TimeSeriesView(origin=f"{base}/timelaw/xddot", name="xddot and U bounds"),
-        rrb.TimeSeriesView(origin=f"{base}/joints/tau", name="joint torques"),
-        rrb.TimeSeriesView(origin=f"{base}/joints/qdot", name="joint velocities"),
-        rrb.TimeSeriesView(origin=f"{base}/saturation", name="saturations"),
-        grid_columns=3,
-    )
-    side = [rrb.Spatial3DView(origin=f"{base}/robot", name="robot")]
-    if with_plane:
-        side.insert(0, rrb.Spatial2DView(origin=f"{base}/plane", name="path in the plane"))
-    side.append(rrb.Vertical(
-        rrb.TimeSeriesView(origin=f"{base}/error", name="tracking error"),
-        rrb.TextDocumentView(origin=f"{base}/metrics", name="metrics"),
-    ))
-    return rrb.Vertical(plots, rrb.Horizontal(*side), row_shares=[3, 2], name=name)
+# --- the blueprint's inputs -------------------------------------------------------------
 
 
-def build_blueprint(run_names: Sequence[str], with_plane: bool = True) -> rrb.Blueprint:
-    """One tab per run, and a last tab comparing x and the tracking error of all runs."""
-    tabs = [_run_tab(n, with_plane) for n in run_names]
-    if len(run_names) > 1:
-        tabs.append(rrb.Vertical(
-            rrb.TimeSeriesView(origin="/runs", contents=[f"+ /runs/{n}/timelaw/x" for n in run_names],
-                               name="x and r, all runs"),
-            rrb.TimeSeriesView(origin="/runs", contents=[f"+ /runs/{n}/error" for n in run_names],
-                               name="tracking error, all runs"),
-            name="compare",
-        ))
-    return rrb.Blueprint(rrb.Tabs(*tabs), rrb.TimePanel(timeline=TIMELINE), collapse_panels=False)
+def _own_r(results: Sequence) -> list[bool]:
+    """For each run, whether its r(t) differs from the first run's (then the compare tab draws it)."""
+    out: list[bool] = []
+    first = None
+    for k, res in enumerate(results):
+        r = None if res.log is None else np.asarray(res.log.r, dtype=float)
+        if k == 0:
+            first = r
+            out.append(False)
+        else:
+            out.append(not (r is not None and first is not None and r.shape == first.shape
+                            and np.allclose(r, first, equal_nan=True)))
+    return out
+
+
+def _time_shown(results: Sequence) -> float | None:
+    """Where the time axes end when the recording opens: a little after the last run reached
+    the end of its path (the paper's runs end at 8 s of 14; the rest is the robot at rest).
+    ``None`` (the whole recording) when a run never reached it."""
+    done = [getattr(r.metrics, "t_complete", None) for r in results if r.log is not None and r.log.length]
+    if not done or any(t is None for t in done):
+        return None
+    t_end = max(float(r.log.t[-1]) for r in results if r.log is not None and r.log.length)
+    last = max(float(t) for t in done)
+    return min(t_end, last + max(1.0, 0.1 * last))
+
+
+def _log_error_range(results: Sequence) -> tuple[float, float] | None:
+    """y range of the compare tab's log10 error plot: whole decades from the smallest run's 5th
+    percentile (so the first samples, 1e-13 m and less, do not squeeze the rest) to the peak."""
+    lows, highs = [], []
+    for r in results:
+        if r.log is None or not r.log.length:
+            continue
+        e = np.linalg.norm(np.asarray(r.log.q_d) - np.asarray(r.log.q), axis=1)
+        e = e[np.isfinite(e) & (e > ERROR_FLOOR)]
+        if e.size:
+            lows.append(np.log10(np.percentile(e, 5)))
+            highs.append(np.log10(e.max()))
+    if not lows:
+        return None
+    lo, hi = float(np.floor(min(lows))), float(np.ceil(max(highs)))
+    return lo, (hi if hi > lo else lo + 1.0)
+
+
+def _blueprint(results: Sequence, setup, with_plane: bool) -> rrb.Blueprint:
+    bounded = [r.log is not None and bool(r.log.length) and has_bounds(r.log) for r in results]
+    return build_blueprint([r.spec.name for r in results], with_plane, own_r=_own_r(results), bounded=bounded,
+                           t_show=_time_shown(results), log_error_range=_log_error_range(results),
+                           units=units_of(setup.robot, setup.path))
 
 
 # --- the experiment ---------------------------------------------------------------------
@@ -374,10 +427,12 @@ def record_experiment(rrd_path: str | Path, experiment_name: str, results: Seque
         # that a recording with missing data never replaces a good file.
         warnings.simplefilter("error", RerunWarning)
         try:
-            rec.save(tmp, default_blueprint=build_blueprint(names, proj is not None))
+            rec.save(tmp, default_blueprint=_blueprint(results, setup, proj is not None))
             rec.send_recording_name(experiment_name)
             for result in results:
                 _record_run(rec, result, setup, proj)
+            if len(results) > 1:
+                _record_nominal_r(rec, results[0])
             rec.flush()
         except RuntimeError as exc:  # Rerun's file writer stops on a write error ("shut down prematurely")
             raise WriteError(rrd_path, _write_failure(tmp, exc)) from None

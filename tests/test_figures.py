@@ -88,3 +88,31 @@ def test_infinite_bounds_are_drawn(experiment, tmp_path):
     assert len(written) == 2
     for p in written:
         _check_png(p)
+
+
+def test_labels_say_what_is_drawn(experiment):
+    """Fig. 6(c) and Fig. 8 name the torque they show (the command (8), before saturation)."""
+    from atls.figures import make_paper_figures
+
+    _, s, runs = experiment
+    figs = make_paper_figures(list(runs.values()), s)
+    torque_axes = figs["fig6"].axes[2]
+    assert torque_axes.get_ylabel().startswith("commanded torque (8) [N]")
+    assert "before saturation" in torque_axes.get_ylabel()
+    assert "command (8)" in figs["fig8"].get_suptitle()
+    assert figs["fig6"].axes[0].get_ylabel() == "ẋ [rad/s]"  # the path's unit, not "path units"
+
+
+def test_overlay_axes_in_units_and_r_above_the_runs(experiment):
+    from atls.overlay import make_overlay_figure
+
+    _, s, runs = experiment
+    results = [runs["no_filter"], runs["filter"]]
+    fig = make_overlay_figure(results, s)
+    ax = fig.axes[0]
+    assert ax.get_ylabel() == "x, r [rad]"
+    assert fig.axes[1].get_ylabel() == "ẋ [rad/s]" and fig.axes[2].get_ylabel() == "‖q_d − q‖ [m]"
+    assert not any("path units" in a.get_ylabel() for a in fig.axes)
+    lines = {ln.get_label(): ln for ln in ax.get_lines()}
+    r = lines["r(t) (nominal)"]
+    assert all(r.get_zorder() > lines[res.spec.name].get_zorder() for res in results)

@@ -16,7 +16,8 @@ from rerun.chunk import RrdReader
 
 from atls.config import load_experiment
 from atls.display import display_clip
-from atls.recording import TIMELINE, joint_plane, record_experiment
+from atls.blueprint import NOMINAL_R, RUN_COLORS, rgb
+from atls.recording import ERROR_FLOOR, TIMELINE, joint_plane, record_experiment
 from atls.prepare import prepare
 from atls.run import run
 
@@ -89,8 +90,9 @@ def test_every_run_has_its_entities(experiment, recorded):
     _, c = recorded
     for r in results:
         base = f"/runs/{r.spec.name}"
-        for sub in ("timelaw/x", "timelaw/xdot", "timelaw/xddot", "joints/tau/applied", "joints/tau/command",
-                    "joints/tau/bounds", "joints/qdot/actual", "joints/qdot/bounds", "error", "saturation",
+        for sub in ("timelaw/x", "timelaw/r", "timelaw/xdot", "timelaw/xddot", "joints/tau/applied",
+                    "joints/tau/command", "joints/tau/bounds", "joints/qdot/actual", "joints/qdot/bounds", "error",
+                    "error_log10", "saturation",
                     "metrics", "plane/reference", "plane/actual", "plane/robot",
                     "robot/link1", "robot/link2", "robot/link1/rail", "robot/link2/carriage", "robot/world/base"):
             assert f"{base}/{sub}" in c.entity_paths, f"{base}/{sub} missing"
@@ -104,11 +106,12 @@ def test_series_equal_the_log(experiment, recorded):
         log = r.log
         base = f"/runs/{r.spec.name}"
         assert log.length == n_samples
-        t, xr = c.scalars(f"{base}/timelaw/x")
-        assert t.shape == (n_samples,)
+        t, x = c.scalars(f"{base}/timelaw/x")
+        assert t.shape == (n_samples,) and x.shape == (n_samples, 1)
         np.testing.assert_allclose(t, log.t, rtol=0, atol=1e-9)
-        np.testing.assert_array_equal(xr[:, 0], log.x)
-        np.testing.assert_array_equal(xr[:, 1], log.r)
+        np.testing.assert_array_equal(x[:, 0], log.x)
+        _, r_ = c.scalars(f"{base}/timelaw/r")
+        np.testing.assert_array_equal(r_[:, 0], log.r)
         _, tau = c.scalars(f"{base}/joints/tau/applied")
         np.testing.assert_array_equal(tau, log.tau)
         _, cmd = c.scalars(f"{base}/joints/tau/command")
@@ -117,6 +120,8 @@ def test_series_equal_the_log(experiment, recorded):
         np.testing.assert_array_equal(qdot, log.qdot)
         _, e = c.scalars(f"{base}/error")
         np.testing.assert_allclose(e[:, 0], np.linalg.norm(log.q_d - log.q, axis=1))
+        _, e_log = c.scalars(f"{base}/error_log10")
+        np.testing.assert_allclose(e_log[:, 0], np.log10(np.maximum(e[:, 0], ERROR_FLOOR)))
         _, sat = c.scalars(f"{base}/saturation")
         assert sat.shape == (n_samples, 3)
         np.testing.assert_array_equal(sat[:, 1], (log.vel_clipped > 0).astype(float))
@@ -178,6 +183,19 @@ def test_robot_poses_follow_q(experiment, recorded):
     np.testing.assert_allclose(half, [[0.06, 0.06, 0.03]], rtol=1e-6)
 
 
+def blueprint_rows(path: Path) -> list[tuple[str, dict]]:
+    """``(entity path, {component: value})`` for every row of the stored blueprint."""
+    reader = RrdReader(path)
+    (blueprint,) = reader.blueprints()
+    rows = []
+    for chunk in reader.stream(store=blueprint):
+        rb = chunk.to_record_batch()
+        names = [n for n in rb.schema.names if ":" in n]
+        for row in rb.to_pylist():
+            rows.append((str(chunk.entity_path), {n: row[n] for n in names if row[n] is not None}))
+    return rows
+
+
 def test_blueprint_is_stored(recorded):
     path, c = recorded
     reader = RrdReader(path)
@@ -185,15 +203,87 @@ def test_blueprint_is_stored(recorded):
     assert len(blueprints) == 1
     assert blueprints[0].application_id == reader.recordings()[0].application_id
     names = set()
-    for chunk in reader.stream(store=blueprints[0]):
-        rb = chunk.to_record_batch()
+    for _, row in blueprint_rows(path):
         for col in ("ViewBlueprint:display_name", "ContainerBlueprint:display_name"):
-            if col in rb.schema.names:
-                names.update(v[0] if isinstance(v, list) else v for v in rb.column(col).to_pylist() if v)
-    for view in ("x and r", "xdot and xdot_max", "xddot and U bounds", "joint torques", "joint velocities",
-                 "path in the plane", "robot"):
-        assert view in names
-    assert {"no_filter", "filter", "filter_noise", "no_filter_noise"} <= names
+            if col in row:
+                names.update(v for v in row[col] if v)
+    # titles say what the colours are, and the units (the paper's robot: m, the ellipse: rad)
+    for view in ("x and r [rad] (x blue, r red)", "xdot [rad/s] (blue) and its bound xdot_max (red)",
+                 "xddot [rad/s²] (blue), U_min (green), U_max (red)", "joint torques [N] (thick: applied",
+                 "joint velocities [m/s]", "path in the plane (red: reference Gamma(x), blue: actual q)", "robot",
+                 "x of each run and r (black)", "tracking error ||q_d - q|| of each run [m]", "log10 of the",
+                 "xdot [rad/s] (this scaler computes no bounds)", "xddot [rad/s²] (no bounds)"):  # no_filter
+        assert any(n.startswith(view) for n in names), (view, names)
+    assert {"no_filter", "filter", "filter_noise", "no_filter_noise", "compare"} <= names
+
+
+def test_run_tabs_have_no_legend_and_open_on_the_motion(recorded):
+    """Legends covered the run plots: only the compare tab's three plots have one.  The time
+    axes open on the motion plus a margin (the paper's runs complete at 8 s of 14; here,
+    cut to 1 s, they do not complete, so the whole recording is shown)."""
+    path, _ = recorded
+    rows = [row for _, row in blueprint_rows(path)]
+    hidden = [row for row in rows if row.get("PlotLegend:visible") == [False]]
+    placed = [row for row in rows if "PlotLegend:corner" in row]
+    assert len(hidden) == 4 * 7 and len(placed) == 3  # 7 plots in each of 4 run tabs; 3 compare plots
+    assert not any(row.get("PlotLegend:visible") == [False] for row in placed)
+    assert not any("TimeAxis:view_range" in row for _, row in blueprint_rows(path))
+
+
+def compare_overrides(path: Path) -> dict[str, dict]:
+    """The compare tab's visualizer overrides: ``{run entity: SeriesLines components}``."""
+    out: dict[str, dict] = {}
+    for entity, row in blueprint_rows(path):
+        if "/ViewContents/overrides/" in entity and any(k.startswith("SeriesLines:") for k in row):
+            target = entity.split("/ViewContents/overrides", 1)[1].rsplit("/visualizers/", 1)[0]
+            out.setdefault(target, {}).update(row)
+    return out
+
+
+def test_compare_tab_tells_runs_apart(experiment, recorded):
+    """Each run's x and errors in its own colour, named after it; r once, in black."""
+    _, _, results = experiment
+    path, _ = recorded
+    over = compare_overrides(path)
+    names = [r.spec.name for r in results]
+    packed = [(int.from_bytes(bytes(rgb(RUN_COLORS[k])), "big") << 8) | 0xFF for k in range(len(names))]
+    for k, n in enumerate(names):
+        for entity in ("timelaw/x", "error", "error_log10"):
+            style = over[f"/runs/{n}/{entity}"]
+            assert style["SeriesLines:names"] == [n]
+            assert style["SeriesLines:colors"] == [packed[k]]
+        for entity in ("error", "error_log10"):
+            assert over[f"/runs/{n}/{entity}"]["SeriesLines:aggregation_policy"] == [3]  # Max
+    assert len(set(packed)) == len(names)
+    # lines thinner in the order the viewer draws them (path order): coinciding runs stay visible
+    widths = [over[f"/runs/{n}/timelaw/x"]["SeriesLines:widths"][0] for n in sorted(names)]
+    assert widths == sorted(widths, reverse=True) and len(set(widths)) == len(widths)
+    # every run follows the same r: drawn once, from the top-level entity (drawn last, on top), black
+    assert not [e for e in over if e.endswith("/timelaw/r")]
+    _, c = recorded
+    _, r_ = c.scalars(NOMINAL_R)
+    np.testing.assert_array_equal(r_[:, 0], results[0].log.r)
+    assert c.static_value(NOMINAL_R, "SeriesLines:names") == ["r"]
+    assert c.static_value(NOMINAL_R, "SeriesLines:colors") == [0x000000FF]
+    contents = [row["ViewContents:query"] for _, row in blueprint_rows(path) if "ViewContents:query" in row]
+    assert any(f"+ {NOMINAL_R}" in q for q in contents)
+
+
+def test_a_run_with_its_own_r_gets_it_drawn(tmp_path):
+    """A run whose r differs from the first run's has its own r in the compare tab, in its colour."""
+    import rerun as rr
+    from atls.blueprint import build_blueprint
+
+    path = tmp_path / "own_r.rrd"
+    rec = rr.RecordingStream("atls_own_r", recording_id="own-r")
+    rec.save(path, default_blueprint=build_blueprint(["a", "b", "c"], own_r=[False, True, False]))
+    rec.flush()
+    rec.disconnect()
+    over = compare_overrides(path)
+    assert [e for e in over if e.endswith("/timelaw/r")] == ["/runs/b/timelaw/r"]
+    assert over["/runs/b/timelaw/r"]["SeriesLines:names"] == ["r (b)"]
+    assert over["/runs/b/timelaw/r"]["SeriesLines:colors"] == [(int.from_bytes(bytes(rgb(RUN_COLORS[1])), "big") << 8)
+                                                               | 0xFF]
 
 
 def test_atomic_write_and_distinct_ids(experiment, tmp_path):
@@ -286,3 +376,44 @@ def test_joint_plane_only_for_cartesian_robots(experiment):
 
     arm = load_robot(REPO_ROOT / "models" / "planar_2r.xml")  # two hinges: joints are angles
     assert joint_plane(SimpleNamespace(robot=arm)) is None
+
+
+def test_what_a_reader_sees(experiment, recorded):
+    """The metrics name the noise in words and the joint colours; 0/1 flags and the error keep
+    their peaks when zoomed out (Max aggregation); the path labels that sat on top of each
+    other at the start point are hidden."""
+    _, _, results = experiment
+    _, c = recorded
+    noisy = next(r for r in results if r.spec.noise is not None)
+    doc = c.static_value(f"/runs/{noisy.spec.name}/metrics", "TextDocument:text")[0]
+    assert "NoiseSpec(" not in doc
+    assert f"noise: {noisy.spec.noise.describe()}" in doc and "uniform, q 0.02 and qdot 0.08 peak to peak" in doc
+    assert "joint colours in the torque and velocity plots: q1 blue, q2 orange" in doc
+    quiet = next(r for r in results if r.spec.noise is None)
+    assert "noise: none" in c.static_value(f"/runs/{quiet.spec.name}/metrics", "TextDocument:text")[0]
+    name = results[0].spec.name
+    for entity in ("saturation", "error", "error_log10"):
+        assert c.static_value(f"/runs/{name}/{entity}", "SeriesLines:aggregation_policy") == [3]  # Max
+    with pytest.raises(KeyError):  # continuous signals keep the viewer's default
+        c.static_value(f"/runs/{name}/timelaw/x", "SeriesLines:aggregation_policy")
+    for strip in ("reference", "actual"):
+        assert c.static_value(f"/runs/{name}/plane/{strip}", "LineStrips2D:show_labels") == [False]
+
+
+def test_full_length_recording_opens_on_the_motion(tmp_path):
+    """With the paper's 14 s the runs complete at 8 s: the time axes open on [0, 9] s, and the
+    log10 error plot spans whole decades around the runs' errors."""
+    from atls.recording import _log_error_range, _time_shown
+
+    e = load_experiment("paper_cartesian")
+    s = prepare(e)
+    results = [run(s, spec) for spec in e.runs[:2]]
+    assert [r.metrics.t_complete for r in results] == [pytest.approx(8.0), pytest.approx(8.0)]
+    assert _time_shown(results) == pytest.approx(9.0)
+    lo, hi = _log_error_range(results)
+    assert lo == int(lo) and hi == int(hi) and -10 <= lo <= -6 and hi == 0.0  # no_filter peaks at 0.16 m
+    path = tmp_path / "full.rrd"
+    record_experiment(path, e.name, results, s)
+    ranges = [row["TimeAxis:view_range"] for _, row in blueprint_rows(path) if "TimeAxis:view_range" in row]
+    assert ranges and all(r == ranges[0] for r in ranges)
+    assert len(ranges) == 2 * 7 + 3
