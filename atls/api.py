@@ -12,6 +12,7 @@
     api.record(prepared, results, "paper.rrd")   # the Rerun recording, only when asked
     table = api.compare(prepared, ["none", "atls", "toppra"]).frame()
     sweep = api.sweep("paper_cartesian_sweep", seeds=2, out="runs")
+    board = api.bench("quick", out="runs")        # a suite -> Leaderboard; board.frame(), report.html
 
 Every function raises :class:`atls.errors.ConfigError` (and its kin) for bad input,
 with a message naming the key, as the command does.
@@ -22,12 +23,16 @@ from __future__ import annotations
 import copy
 import re
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 from atls.config import ConfigError, Experiment, load_experiment, parse_experiment
 from atls.prepare import Prepared, prepare
 
-__all__ = ["load", "override", "prepare", "run", "run_all", "figures", "record", "save", "compare", "sweep"]
+if TYPE_CHECKING:
+    from atls.bench.leaderboard import Leaderboard
+
+__all__ = ["load", "override", "prepare", "run", "run_all", "figures", "record", "save", "compare", "sweep",
+           "bench"]
 
 _STEP = re.compile(r"([^.\[\]]+)|\[([^\]]+)\]")
 
@@ -150,3 +155,32 @@ def sweep(source: str | Path | Mapping | Experiment, *, out: str | Path = "runs"
     s = parse_sweep(load(source)).limited(seeds)
     options.setdefault("report", False)
     return run_sweep(s, out, **options)
+
+
+def bench(suite: Any = "standard", *, scalers: Sequence[str] | None = None, out: str | Path = "runs",
+          overrides: Mapping[str, Any] | None = None, workers: int | None = None, backend: str = "local",
+          address: str | None = None, force: bool = False, resume: bool = False, progress: bool = False,
+          recording: bool = True, verbose: bool = False) -> "Leaderboard":
+    """A benchmark suite -> :class:`atls.bench.Leaderboard` (``.frame()``: a pandas DataFrame per
+    experiment and scaler; ``.ranking_frame()``: the suite's ranking), written to ``out/<suite>/``.
+
+    ``suite``: a built-in suite's name (``standard``, ``quick``), a suite TOML file, a dict shaped like
+    it, or an :class:`atls.bench.Suite`; ``scalers`` replaces the suite's; ``overrides`` (dotted keys,
+    as :func:`override`) are set in every experiment.  The other options are ``atls bench``'s;
+    ``verbose`` prints what the command prints.  Raises :class:`atls.bench.runner.BenchInterrupted`
+    (a KeyboardInterrupt) when interrupted, the table keeping what was done."""
+    import io
+
+    from atls.bench.runner import BenchInterrupted, run_bench
+    from atls.bench.suite import load_suite
+
+    s = load_suite(suite)
+    if scalers is not None:
+        s = s.with_scalers(list(scalers))
+    if overrides:
+        s = s.override(overrides)
+    result = run_bench(s, out, workers=workers, backend=backend, address=address, force=force, resume=resume,
+                       progress=progress, recording=recording, stream=None if verbose else io.StringIO())
+    if result.interrupted:
+        raise BenchInterrupted(result)
+    return result.leaderboard

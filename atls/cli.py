@@ -172,10 +172,10 @@ def _exit_statuses() -> str:
     return "exit status:\n" + "\n".join(f"  {code:>3}  {what}" for code, what in EXIT_STATUSES)
 
 
-def _output_options(p: argparse.ArgumentParser, where: str, figures: str) -> None:
+def _output_options(p: argparse.ArgumentParser, where: str, figures: str, pronoun: str = "them") -> None:
     p.add_argument("--out", default="runs", metavar="DIR", help=f"output folder (default: runs); files go to {where}")
     p.add_argument("--force", action="store_true", help="overwrite earlier outputs (default: refuse)")
-    p.add_argument("--no-figures", action="store_true", help=f"skip the PNG {figures} (default: write them)")
+    p.add_argument("--no-figures", action="store_true", help=f"skip the PNG {figures} (default: write {pronoun})")
     p.add_argument("--no-recording", action="store_true", help="skip the Rerun recording (default: write it)")
 
 
@@ -200,7 +200,7 @@ def _compare_parser(sub) -> None:
     c.add_argument("--scalers", default=None, metavar="a,b,...",
                    help="comma-separated scalers: built-in names, plugin names or module:attribute references "
                    "(default: " + ", ".join(DEFAULT_SCALERS) + ")")
-    _output_options(c, "DIR/<experiment>/compare/", "overlay figure")
+    _output_options(c, "DIR/<experiment>/compare/", "overlay figure", "it")
     c.set_defaults(func=_cmd_compare)
 
 
@@ -232,6 +232,11 @@ def _parser() -> argparse.ArgumentParser:
     s = sub.add_parser("sweep", help="Monte-Carlo and parameter sweeps of an experiment")
     configure_parser(s)
     s.set_defaults(func=_lazy("atls.sweep.command"))
+    from atls.bench.command import configure_parser as configure_bench
+
+    b = sub.add_parser("bench", help="the whole benchmark: a suite of experiments x scalers, one report")
+    configure_bench(b)
+    b.set_defaults(func=_lazy("atls.bench.command"))
     _demo_parser(sub)
     lst = sub.add_parser("list", help="list the built-in experiments and models, the scalers and the kinds",
                          description="What this installation offers: built-in experiments and models, every "
@@ -274,6 +279,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"atls: interrupted ({args.command}); nothing of the unfinished work was kept", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:  # `atls ... | head`: the reader is gone; say nothing more
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
     finally:
         warnings.showwarning = shown
         if in_main_thread:

@@ -421,6 +421,9 @@ def parse_experiment(file: Path | str, doc: dict) -> Experiment:
     from atls import paths, timelaws
 
     file = Path(file)
+    if "suite" in doc:
+        raise ConfigError(file, "suite", f"this is a benchmark suite, not an experiment: run it with "
+                          f"`atls bench {file.stem if data.experiment_file(file.stem) == file else file}`")
     for k in doc:
         if k not in SECTIONS:
             raise ConfigError(file, k, f"unknown section; known: {', '.join(sorted(SECTIONS))}")

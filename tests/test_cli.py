@@ -120,3 +120,31 @@ def test_demo_rejects_bad_options(capsys, args):
     assert main(["demo", *args]) == 2
     err = capsys.readouterr().err
     assert args[0] in err and len(err.strip().splitlines()) == 1
+
+
+def test_every_option_of_every_command_says_what_it_does_and_its_default():
+    import argparse
+
+    from atls.cli import _parser
+
+    parser = _parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for name, cmd in sub.choices.items():
+        for action in cmd._actions:
+            if isinstance(action, argparse._HelpAction) or not action.option_strings:
+                continue
+            assert action.help, (name, action.option_strings)
+            assert "default" in action.help, (name, action.option_strings, action.help)
+
+
+def test_version_and_a_closed_pipe(tmp_path):
+    import subprocess
+    import sys
+
+    from atls import __version__
+
+    out = subprocess.run([sys.executable, "-m", "atls.cli", "--version"], capture_output=True, text=True)
+    assert out.stdout.strip() == f"atls {__version__}" and __version__ != "unknown"
+    piped = subprocess.run(f"{sys.executable} -m atls.cli demo --every 0.001 | head -3", shell=True,
+                           capture_output=True, text=True, cwd=tmp_path)
+    assert len(piped.stdout.splitlines()) == 3 and "Traceback" not in piped.stderr, piped.stderr

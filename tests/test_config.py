@@ -129,10 +129,17 @@ def test_a_bad_config_among_several_stops_before_any_run(tmp_path, capsys):
 
 
 def test_examples_in_experiments_folder_all_load():
+    from atls.bench.suite import is_suite_file, load_suite
+
     found = sorted((REPO_ROOT / "experiments").glob("*.toml"))
     assert len(found) >= 6
-    for p in found:  # `atls run experiments/*.toml` works
-        load_experiment(p)
+    suites = [p for p in found if is_suite_file(p)]
+    assert {p.stem for p in suites} >= {"standard", "quick"}
+    for p in found:  # `atls run experiments/*.toml` works (the suites are `atls bench`'s)
+        if p in suites:
+            load_suite(p)
+        else:
+            load_experiment(p)
     tomllib.loads((REPO_ROOT / "tests" / "expected.toml").read_text())
 
 

@@ -1,7 +1,10 @@
 """Where a sweep's runs go: one small interface, two implementations (a local pool, Ray).
 
-A backend takes the :class:`~atls.sweep.worker.Job` and the points to run and
-yields one table row per point as runs finish, in any order; it never raises
+A backend takes the jobs (one :class:`~atls.sweep.worker.Job`, or a mapping of
+jobs by name whose points each name their own: :data:`~atls.sweep.worker.JOB_KEY`)
+and the points to run, and yields one table row per point as runs finish, in any
+order; the points of several experiments go through one invocation, so the workers
+stay busy until the last run; it never raises
 for a failed run (that is a row with ``status = "failed"``), and it stops its
 workers when the consumer stops iterating or an interrupt arrives.
 """
@@ -12,7 +15,7 @@ import contextlib
 import os
 from typing import Iterator, Protocol
 
-from atls.sweep.worker import Job
+from atls.sweep.worker import Jobs
 
 __all__ = ["Backend", "make_backend", "default_workers", "single_threaded_env", "THREAD_VARS"]
 
@@ -26,8 +29,8 @@ class Backend(Protocol):
         """Where the runs go, for the sweep's first line."""
         ...
 
-    def rows(self, job: Job, points: list[dict]) -> Iterator[dict]:
-        """One row per point, as runs finish."""
+    def rows(self, jobs: Jobs, points: list[dict]) -> Iterator[dict]:
+        """One row per point, as runs finish (each point run with its own job)."""
         ...
 
 

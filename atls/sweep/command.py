@@ -18,22 +18,25 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("config", metavar="CONFIG", help="experiment TOML file (or a built-in experiment's name) "
                    "with a [sweep] section")
     p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="worker processes (local; default: all cores) or Ray tasks in flight (default: the "
-                   "cluster's CPUs)")
+                   help="worker processes (local backend; default: all cores) or Ray tasks in flight (ray "
+                   "backend; default: the cluster's CPUs)")
     p.add_argument("--backend", choices=("local", "ray"), default="local",
-                   help="local: a process pool on this machine (default); ray: Ray tasks (pip install 'atls[ray]')")
+                   help="local: a process pool on this machine; ray: Ray tasks (pip install 'atls[ray]') "
+                   "(default: local)")
     p.add_argument("--address", default=None, metavar="ADDR",
                    help="the Ray cluster to run on, host:port (default: a local Ray instance)")
     p.add_argument("--out", default="runs", metavar="DIR",
                    help="output folder (default: runs); the sweep writes DIR/<experiment>/")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--force", action="store_true", help="start over, replacing an earlier sweep's outputs")
-    g.add_argument("--resume", action="store_true", help="keep the runs in the table, run only the missing ones")
+    g.add_argument("--force", action="store_true", help="start over, replacing an earlier sweep's outputs "
+                   "(default, with neither --force nor --resume: refuse to touch them, exit status 1)")
+    g.add_argument("--resume", action="store_true", help="keep the runs in the table, run only the missing ones (default: "
+                   "see --force)")
     p.add_argument("--limit", type=int, default=None, metavar="N",
                    help="run at most N of the missing runs now, spread over the grid (default: all)")
     p.add_argument("--seeds", type=int, default=None, metavar="N",
                    help="use only the first N seeds of every grid (default: all the config lists)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr (default: show one)")
 
 
 def command(args: argparse.Namespace) -> int:

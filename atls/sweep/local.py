@@ -18,11 +18,11 @@ from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Iterator
 
 from atls.sweep.backend import single_threaded_env
-from atls.sweep.worker import Job, execute, failed_row
+from atls.sweep.worker import Job, Jobs, as_jobs, execute_point, failed_point
 
 __all__ = ["LocalBackend"]
 
-_WORKER_JOB: Job | None = None
+_WORKER_JOBS: dict[str, Job] | None = None
 _DIED = "the worker process died while running it"
 
 
@@ -42,17 +42,31 @@ def _exit_with_parent() -> None:
     threading.Thread(target=watch, name="atls-parent-watch", daemon=True).start()
 
 
-def _init(job: Job) -> None:
-    global _WORKER_JOB
+def _forget_prepared() -> None:
+    """At the worker's exit: drop what it prepared before the interpreter shuts down, so that
+    extension objects (Ruckig's) are freed in order instead of reported as leaked."""
+    import gc
+
+    from atls.sweep import worker
+
+    worker._PREPARED.clear()
+    gc.collect()
+
+
+def _init(jobs: dict[str, Job]) -> None:
+    global _WORKER_JOBS
+    import atexit
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the pool
     _exit_with_parent()
-    _WORKER_JOB = job
+    atexit.register(_forget_prepared)
+    _WORKER_JOBS = jobs
     import atls.run  # noqa: F401  (imports before the first run, not during it)
 
 
 def _execute(p: dict[str, Any]) -> dict[str, Any]:
-    assert _WORKER_JOB is not None
-    return execute(_WORKER_JOB, p)
+    assert _WORKER_JOBS is not None
+    return execute_point(_WORKER_JOBS, p)
 
 
 class LocalBackend:
@@ -67,25 +81,26 @@ class LocalBackend:
     def describe(self) -> str:
         return f"{self.workers} worker process{'es' if self.workers != 1 else ''}"
 
-    def rows(self, job: Job, points: list[dict]) -> Iterator[dict]:
+    def rows(self, jobs: Jobs, points: list[dict]) -> Iterator[dict]:
+        by_name = as_jobs(jobs)  # every worker gets every job once, when it starts
         todo = list(reversed(points))
         with single_threaded_env():  # held while the pool runs: it starts its processes as work arrives
             while todo:
-                yield from self._one_pool(job, todo)
+                yield from self._one_pool(by_name, todo)
 
-    def _strike(self, job: Job, p: dict, todo: list[dict]) -> dict | None:
+    def _strike(self, jobs: dict[str, Job], p: dict, todo: list[dict]) -> dict | None:
         """A run lost with its worker: tried again once, then a failed row."""
         n = self._strikes[p["run_id"]] = self._strikes.get(p["run_id"], 0) + 1
         if n >= 2:
-            return failed_row(job, p, _DIED)
+            return failed_point(jobs, p, _DIED)
         todo.append(p)
         return None
 
-    def _one_pool(self, job: Job, todo: list[dict]) -> Iterator[dict]:
+    def _one_pool(self, jobs: dict[str, Job], todo: list[dict]) -> Iterator[dict]:
         """Runs ``todo`` on one pool until it is done or the pool breaks."""
         before = set(mp.active_children())
         pool = ProcessPoolExecutor(max_workers=max(1, min(self.workers, len(todo))),
-                                   mp_context=mp.get_context("spawn"), initializer=_init, initargs=(job,))
+                                   mp_context=mp.get_context("spawn"), initializer=_init, initargs=(jobs,))
         inflight: dict[Any, dict] = {}
         try:
             while todo or inflight:
@@ -100,14 +115,14 @@ class LocalBackend:
                         yield f.result()
                     except BrokenProcessPool:
                         broken = True
-                        row = self._strike(job, p, todo)
+                        row = self._strike(jobs, p, todo)
                         if row is not None:
                             yield row
                     except Exception as exc:  # e.g. a result that would not unpickle
-                        yield failed_row(job, p, f"{type(exc).__name__}: {exc}")
+                        yield failed_point(jobs, p, f"{type(exc).__name__}: {exc}")
                 if broken:  # the rest of the broken pool's runs: try again on a new one
                     for p in inflight.values():
-                        row = self._strike(job, p, todo)
+                        row = self._strike(jobs, p, todo)
                         if row is not None:
                             yield row
                     inflight.clear()

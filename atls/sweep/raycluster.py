@@ -14,7 +14,7 @@ from typing import Any, Iterator
 
 from atls.errors import UsageError
 from atls.sweep.backend import THREAD_VARS, default_workers, single_threaded_env
-from atls.sweep.worker import Job, execute, failed_row
+from atls.sweep.worker import Job, Jobs, as_jobs, execute_point, failed_point
 
 __all__ = ["RayBackend", "RAY_INSTALL", "import_ray", "ray_session"]
 
@@ -49,8 +49,8 @@ def ray_session(workers: int | None, address: str | None):
             ray.shutdown()
 
 
-def _ray_execute(job: Job, p: dict[str, Any]) -> dict[str, Any]:
-    return execute(job, p)
+def _ray_execute(jobs: dict[str, Job], p: dict[str, Any]) -> dict[str, Any]:
+    return execute_point(jobs, p)
 
 
 class RayBackend:
@@ -65,18 +65,19 @@ class RayBackend:
     def describe(self) -> str:
         return f"Ray at {self.address}" if self.address else f"a local Ray instance ({self.workers or default_workers()} CPUs)"
 
-    def rows(self, job: Job, points: list[dict]) -> Iterator[dict]:
+    def rows(self, jobs: Jobs, points: list[dict]) -> Iterator[dict]:
+        by_name = as_jobs(jobs)
         with ray_session(self.workers, self.address) as ray:
             slots = self.workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
             remote = ray.remote(num_cpus=1, max_retries=1)(_ray_execute)
-            job_ref = ray.put(job)
+            jobs_ref = ray.put(by_name)  # every job, put once in the object store
             todo = list(reversed(points))
             inflight: dict[Any, dict] = {}
             try:
                 while todo or inflight:
                     while todo and len(inflight) < 2 * slots:  # a queue ahead of the workers hides the round trip
                         p = todo.pop()
-                        inflight[remote.remote(job_ref, p)] = p
+                        inflight[remote.remote(jobs_ref, p)] = p
                     done, _ = ray.wait(list(inflight), num_returns=1)
                     for ref in done:
                         p = inflight.pop(ref)
@@ -84,7 +85,7 @@ class RayBackend:
                             yield ray.get(ref)
                         except Exception as exc:  # the task's worker died, or Ray failed it
                             first = str(exc).splitlines()[0] if str(exc) else ""
-                            yield failed_row(job, p, f"Ray: {type(exc).__name__}: {first}")
+                            yield failed_point(by_name, p, f"Ray: {type(exc).__name__}: {first}")
             finally:
                 for ref in inflight:
                     with contextlib.suppress(Exception):

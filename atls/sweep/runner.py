@@ -18,19 +18,20 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable
+from typing import Callable, Iterable
 
 from atls.errors import ConfigError, OutputExists, UsageError
 from atls.outputs import write_json
 from atls.summary import json_safe
-from atls.sweep.backend import make_backend
+from atls.sweep.backend import Backend, make_backend
 from atls.sweep.grid import Sweep
 from atls.sweep.plots import plot_files_in, sweep_plots
 from atls.sweep.stats import compute_stats, format_stats
 from atls.sweep.table import TABLE_NAME, read_table, write_table
-from atls.sweep.worker import Job
+from atls.sweep.worker import Job, Jobs
 
-__all__ = ["SweepResult", "run_sweep", "output_dir", "spread"]
+__all__ = ["SweepResult", "Progress", "run_sweep", "run_points", "output_dir", "spread", "progress_bar",
+           "check_args"]
 
 _PHI = (math.sqrt(5.0) - 1.0) / 2.0
 
@@ -78,15 +79,17 @@ def spread(points: list[dict], limit: int | None) -> list[dict]:
     return order[:limit]
 
 
-def _check_args(backend: str, address: str | None, workers: int | None, limit: int | None) -> None:
+def check_args(backend: str, address: str | None, workers: int | None, limit: int | None = None,
+               command: str = "atls sweep") -> None:
+    """The backend options of ``command``, checked (a usage error names the option)."""
     if backend not in ("local", "ray"):
-        raise UsageError("atls sweep", "--backend", f"must be 'local' or 'ray', got {backend!r}")
+        raise UsageError(command, "--backend", f"must be 'local' or 'ray', got {backend!r}")
     if address and backend != "ray":
-        raise UsageError("atls sweep", "--address", "is for --backend ray")
+        raise UsageError(command, "--address", "is for --backend ray")
     if workers is not None and workers < 1:
-        raise UsageError("atls sweep", "--workers", f"must be >= 1, got {workers}")
+        raise UsageError(command, "--workers", f"must be >= 1, got {workers}")
     if limit is not None and limit < 0:
-        raise UsageError("atls sweep", "--limit", f"must be >= 0, got {limit}")
+        raise UsageError(command, "--limit", f"must be >= 0, got {limit}")
 
 
 def _open_table(sweep: Sweep, out_dir: Path, force: bool, resume: bool) -> tuple[Path, list[dict]]:
@@ -110,28 +113,73 @@ def _open_table(sweep: Sweep, out_dir: Path, force: bool, resume: bool) -> tuple
     return table, kept
 
 
-def _progress_bar(total: int, enabled: bool, err):
+def progress_bar(total: int, enabled: bool, err, desc: str = "sweep"):
+    """The tqdm bar of the runs of this invocation (done, failed, time left); it works in notebooks too."""
     from tqdm.auto import tqdm
 
     return tqdm(total=total, disable=not enabled or total == 0, file=err, unit="run", dynamic_ncols=True,
-                mininterval=0.5 if getattr(err, "isatty", lambda: False)() else 30.0, desc="sweep")
+                mininterval=0.5 if getattr(err, "isatty", lambda: False)() else 30.0, desc=desc)
+
+
+@dataclass
+class Progress:
+    """What :func:`run_points` did: runs finished now, of them failed, wall time, interrupted."""
+
+    new: int
+    failed: int
+    wall_s: float
+    interrupted: bool
+
+
+def run_points(backend: Backend, jobs: Jobs, points: list[dict], table: Path, by_id: dict[str, dict],
+               ordered: Callable[[], list[dict]], origin: dict, *, progress: bool = True, err=None,
+               write_every_s: float = 0.0, desc: str = "sweep") -> Progress:
+    """Run ``points`` on ``backend``; each finished row goes into ``by_id`` and the table ``table``
+    (``ordered()`` gives the rows to write, ``origin`` the table's metadata) as runs finish.
+
+    The table is rewritten after every finished run, except that rewriting takes at most 2 % of
+    the time (a table of thousands of rows is rewritten every second or two) and at most every
+    ``write_every_s``; it is always written at the end and when interrupted (Ctrl-C, SIGTERM),
+    which returns with ``interrupted`` set instead of raising."""
+    err = err or sys.stderr
+    t0 = time.perf_counter()
+    interrupted, new, failed_now = False, 0, 0
+    last_write = write_cost = 0.0
+    bar = progress_bar(len(points), progress, err, desc)
+    try:
+        rows_iter: Iterable[dict] = backend.rows(jobs, points) if points else ()
+        for row in rows_iter:
+            by_id[row["run_id"]] = row
+            new += 1
+            failed_now += row["status"] != "ok"
+            bar.update(1)
+            bar.set_postfix(failed=failed_now, refresh=False)
+            now = time.perf_counter()
+            if now - last_write >= max(write_every_s, 50 * write_cost):
+                write_table(table, ordered(), origin)
+                last_write = time.perf_counter()
+                write_cost = last_write - now
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        bar.close()
+        if new or not table.exists():
+            write_table(table, ordered(), origin)
+    return Progress(new, failed_now, time.perf_counter() - t0, interrupted)
 
 
 def run_sweep(sweep: Sweep, out_root: Path | str = "runs", *, workers: int | None = None, backend: str = "local",
               address: str | None = None, force: bool = False, resume: bool = False, limit: int | None = None,
               progress: bool = True, stream=None, err=None, report: bool = True,
               write_every_s: float = 0.0) -> SweepResult:
-    """Run the missing points of ``sweep``, write the table as runs finish; then statistics and plots.
-
-    The table is rewritten after every finished run, except that rewriting takes at most 2 % of
-    the time (a table of thousands of rows is rewritten every second or two) and at most every
-    ``write_every_s``; it is always written at the end and when interrupted (Ctrl-C, SIGTERM)."""
+    """Run the missing points of ``sweep``, write the table as runs finish (:func:`run_points`); then
+    statistics and plots."""
     from atls.prepare import prepare
     from atls.provenance import provenance
     from atls.units import units_of
 
     stream, err = stream or sys.stdout, err or sys.stderr
-    _check_args(backend, address, workers, limit)
+    check_args(backend, address, workers, limit)
     base = prepare(sweep.experiment, build_scalers=False)  # a bad base config stops here, before any run
     e_unit = units_of(base.robot, base.path).q
     chosen = make_backend(backend, workers, address)
@@ -150,30 +198,9 @@ def run_sweep(sweep: Sweep, out_root: Path | str = "runs", *, workers: int | Non
 
     job = Job(sweep.experiment, sweep.base, sweep.base_noise, sweep.options, sweep.config_hash)
     origin = {"experiment": sweep.experiment.name, "config": str(sweep.experiment.source), **provenance(sweep.experiment)}
-    t0 = time.perf_counter()
-    interrupted, new, failed_now = False, 0, 0
-    last_write = write_cost = 0.0
-    bar = _progress_bar(len(to_run), progress, err)
-    try:
-        rows_iter: Iterable[dict] = chosen.rows(job, to_run) if to_run else ()
-        for row in rows_iter:
-            by_id[row["run_id"]] = row
-            new += 1
-            failed_now += row["status"] != "ok"
-            bar.update(1)
-            bar.set_postfix(failed=failed_now, refresh=False)
-            now = time.perf_counter()
-            if now - last_write >= max(write_every_s, 50 * write_cost):
-                write_table(table, ordered(), origin)
-                last_write = time.perf_counter()
-                write_cost = last_write - now
-    except KeyboardInterrupt:
-        interrupted = True
-    finally:
-        bar.close()
-        if new or not table.exists():
-            write_table(table, ordered(), origin)
-    wall = time.perf_counter() - t0
+    done = run_points(chosen, job, to_run, table, by_id, ordered, origin, progress=progress, err=err,
+                      write_every_s=write_every_s)
+    interrupted, new, wall = done.interrupted, done.new, done.wall_s
     rows = [by_id[p["run_id"]] for p in sweep.points if p["run_id"] in by_id]
     if interrupted:
         print(f"interrupted: {len(rows)} of {len(sweep.points)} runs are in {table}; `--resume` runs the rest", file=err)

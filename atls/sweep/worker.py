@@ -5,6 +5,16 @@ each worker builds the variant from them alone.  Each process keeps what it
 prepared (:data:`_PREPARED`): the robot, path and time-law once per value of the
 parameters that change the robot, the scalers (TOPP-RA's profile, the
 look-ahead's backward pass) once per scaler, options, model mismatch and gains.
+
+One invocation may run the points of several experiments (``atls bench``): the
+backends then take a mapping of jobs, and each point names its job under
+:data:`JOB_KEY` (``"experiment"``), which becomes a column of its row.  A point of a
+sweep of one experiment names none (:func:`job_of` takes the only job), so its
+row and run id are those of a plain sweep.  A point with ``_figures`` set is run with
+its scaler timed (:class:`atls.compare.TimedScaler`) and its row gets the columns of
+its job's ``figures`` function (``module:attribute``, called as
+``figures(result, timed, prepared) -> dict``): what ``atls bench`` needs of a
+noise-free run beyond its metrics.
 """
 
 from __future__ import annotations
@@ -15,13 +25,17 @@ import traceback
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping, Union
 
 from atls.config import ConfigError, Experiment, RunSpec
 from atls.noise import NoiseSpec
 from atls.sweep.parameters import GRID_ORDER, PARAMETERS, Variant
 
-__all__ = ["Job", "execute", "failed_row", "variant"]
+__all__ = ["Job", "Jobs", "JOB_KEY", "as_jobs", "job_of", "execute", "execute_point", "execute_with_result",
+           "failed_row", "failed_point", "variant"]
+
+JOB_KEY = "experiment"
+"""The key of a point that names its job in a mapping of jobs (and the column of its row)."""
 
 
 @dataclass(frozen=True)
@@ -33,6 +47,30 @@ class Job:
     base_noise: NoiseSpec | None
     options: dict[str, dict[str, Any]]
     config_hash: str
+    figures: str | None = None
+    """``module:attribute`` of ``figures(result, timed, prepared) -> dict``: columns added to the
+    rows of the points flagged ``_figures`` (``None``: none)."""
+
+
+Jobs = Union[Job, Mapping[str, Job]]
+"""What a backend runs: one job, or jobs by name (each point names its own under :data:`JOB_KEY`)."""
+
+
+def as_jobs(jobs: Jobs) -> dict[str, Job]:
+    """``jobs`` as a mapping (one job: under the empty name)."""
+    return {"": jobs} if isinstance(jobs, Job) else dict(jobs)
+
+
+def job_of(jobs: Jobs, p: dict[str, Any]) -> Job:
+    """The job of point ``p``: the one its :data:`JOB_KEY` names, or the only one."""
+    if isinstance(jobs, Job):
+        return jobs
+    key = p.get(JOB_KEY)
+    if key is None:
+        if len(jobs) != 1:
+            raise KeyError(f"point {p.get('run_id')!r} names no job among {sorted(jobs)}")
+        return next(iter(jobs.values()))
+    return jobs[key]
 
 
 _PREPARED: dict[tuple, Any] = {}
@@ -80,8 +118,10 @@ def _scalar(v: Any) -> Any:
 
 
 def _point_columns(job: Job, p: dict[str, Any]) -> dict[str, Any]:
-    row: dict[str, Any] = {"run_id": p["run_id"], "config_hash": job.config_hash, "status": "ok", "error": None,
-                           "seed": p["seed"]}
+    row: dict[str, Any] = {"run_id": p["run_id"]}
+    if JOB_KEY in p:
+        row[JOB_KEY] = p[JOB_KEY]
+    row.update(config_hash=job.config_hash, status="ok", error=None, seed=p["seed"])
     for k in GRID_ORDER:
         row[k] = p[k]
     b = job.base_noise
@@ -108,20 +148,45 @@ def _judge(row: dict[str, Any]) -> None:
         row["status"], row["error"] = "failed", "NaN or inf in the logged signals"
 
 
-def execute(job: Job, p: dict[str, Any]) -> dict[str, Any]:
-    """Run one grid point; return its table row.  Never raises (a failure is a row too)."""
+def failed_point(jobs: Jobs, p: dict[str, Any], error: str) -> dict[str, Any]:
+    """The row of a point of ``jobs`` that could not run (its worker died, say)."""
+    return failed_row(job_of(jobs, p), p, error)
+
+
+def _run(job: Job, p: dict[str, Any], prepared, spec) -> tuple[Any, dict[str, Any]]:
+    """The run of point ``p``, timed and with its job's figures when the point asks for them."""
     from atls import run as run_module
+
+    if not (job.figures and p.get("_figures")):
+        return run_module.run(prepared, spec), {}
+    from atls.compare import TimedScaler
+    from atls.registry import import_reference
+
+    timed: list[TimedScaler] = []
+
+    def wrap(scaler: Any) -> TimedScaler:
+        timed.append(TimedScaler(scaler))
+        return timed[-1]
+
+    result = run_module.run(prepared, spec, wrap=wrap)
+    return result, import_reference(job.figures)(result, timed[0], prepared)
+
+
+def execute_with_result(job: Job, p: dict[str, Any]) -> tuple[dict[str, Any], Any]:
+    """Run one grid point; return its table row and its :class:`~atls.run.RunResult` (``None`` when
+    it could not run).  Never raises (a failure is a row too)."""
     from atls.summary import summary_row
 
     row = _point_columns(job, p)
     caught: list = []
+    result = None
     try:
         ev, spec, prepared = variant(job, p)
         row["options"] = _scalar(spec.options)
         with warnings.catch_warnings(record=True) as caught:  # kept in the row, not printed over the progress bar
             warnings.simplefilter("always")
-            result = run_module.run(prepared, spec)
-        for k, v in summary_row(result).items():
+            result, extra = _run(job, p, prepared, spec)
+        for k, v in {**summary_row(result), **extra}.items():
             if k not in ("noise", "options", "scaler", "mass_scale", "friction_scale"):
                 row[k] = _scalar(v)
         _judge(row)
@@ -133,5 +198,14 @@ def execute(job: Job, p: dict[str, Any]) -> dict[str, Any]:
         row["status"], row["error"] = "failed", f"{type(exc).__name__}: {exc}{where}"
     msgs = dict.fromkeys(f"{w.category.__name__}: {w.message} ({Path(w.filename).name}:{w.lineno})" for w in caught)
     row["warnings"] = "; ".join(msgs) if msgs else None
-    return row
+    return row, result
 
+
+def execute(job: Job, p: dict[str, Any]) -> dict[str, Any]:
+    """Run one grid point; return its table row.  Never raises (a failure is a row too)."""
+    return execute_with_result(job, p)[0]
+
+
+def execute_point(jobs: Jobs, p: dict[str, Any]) -> dict[str, Any]:
+    """:func:`execute` for a point of ``jobs`` (its own job)."""
+    return execute(job_of(jobs, p), p)

@@ -1,0 +1,73 @@
+"""``atls bench [SUITE]``: the command line of a benchmark suite (a thin layer over :func:`atls.api.bench`)."""
+
+from __future__ import annotations
+
+import argparse
+
+from atls.errors import EXIT_EXISTS, EXIT_INTERRUPTED, EXIT_OK, EXIT_RUNS_FAILED, UsageError
+
+__all__ = ["configure_parser", "command"]
+
+
+def configure_parser(p: argparse.ArgumentParser) -> None:
+    from atls.bench.suite import DEFAULT_SUITE
+
+    p.description = (
+        "Run a benchmark suite: every experiment x scaler (x noise seeds) through the sweep machinery, then "
+        "write DIR/<suite>/: runs.parquet (every run, resumable), leaderboard.json and leaderboard.parquet "
+        "(per experiment and scaler: e_max, completion time over TOPP-RA's, saturations, constraint excess, "
+        "path lost, compute time, failures, rank), report.html (one self-contained page) and one "
+        "<experiment>.rrd each. "
+        f"Exit status {EXIT_RUNS_FAILED} when some runs failed (the outputs are still written), {EXIT_EXISTS} when "
+        f"an earlier bench's outputs are there (give --resume or --force), {EXIT_INTERRUPTED} when interrupted "
+        "(the table keeps what is done; no report is written).")
+    p.add_argument("suite", nargs="?", default=DEFAULT_SUITE, metavar="SUITE",
+                   help=f"suite TOML file with a [suite] section, or a built-in suite's name: standard, quick "
+                   f"(default: {DEFAULT_SUITE})")
+    p.add_argument("--scalers", default=None, metavar="a,b,...",
+                   help="comma-separated scalers to run instead of the suite's: built-in names, plugin names or "
+                   "module:attribute references (default: the suite's scalers)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="worker processes (local backend; default: all cores) or Ray tasks in flight (ray "
+                   "backend; default: the cluster's CPUs)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local: a process pool on this machine; ray: Ray tasks (pip install 'atls[ray]') "
+                   "(default: local)")
+    p.add_argument("--address", default=None, metavar="ADDR",
+                   help="the Ray cluster to run on, host:port (ray backend; default: a local Ray instance)")
+    p.add_argument("--out", default="runs", metavar="DIR",
+                   help="output folder (default: runs); the bench writes DIR/<suite>/")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--force", action="store_true", help="start over, replacing an earlier bench's table and report "
+                   "(default, with neither --force nor --resume: refuse to touch them, exit status 1)")
+    g.add_argument("--resume", action="store_true", help="keep the runs in the table, run only the missing ones, "
+                   "then write the report again (default: see --force)")
+    p.add_argument("--no-recording", action="store_true",
+                   help="skip the Rerun recordings (default: write one .rrd per experiment)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr (default: show one)")
+
+
+def command(args: argparse.Namespace) -> int:
+    from atls.api import bench
+    from atls.bench.runner import BenchInterrupted, format_ranking
+    from atls.compare import parse_scalers
+    from atls.outputs import out_root
+
+    out = out_root("atls bench", args.out)
+    scalers = None
+    if args.scalers is not None:
+        try:
+            scalers = parse_scalers(args.scalers)
+        except UsageError as exc:
+            raise UsageError("atls bench", "--scalers", exc.message) from None
+    try:  # SIGTERM arrives as KeyboardInterrupt (atls.cli): the table keeps what is done
+        lb = bench(args.suite, scalers=scalers, out=out, workers=args.workers, backend=args.backend,
+                   address=args.address, force=args.force, resume=args.resume, progress=not args.no_progress,
+                   recording=not args.no_recording, verbose=True)
+    except BenchInterrupted:
+        return EXIT_INTERRUPTED
+    print(format_ranking(lb))
+    h = lb.header
+    print(f"{h['new_runs']} runs in {h['grid_wall_s']:.1f} s, then the report ({lb.failed_runs} of {h['runs']} runs "
+          "failed); wrote " + ", ".join(str(p) for p in lb.files))
+    return EXIT_RUNS_FAILED if lb.failed_runs else EXIT_OK

@@ -1,0 +1,212 @@
+"""Running a suite: every experiment x scaler (x seeds) in one backend invocation, then the report.
+
+:func:`run_bench` checks every experiment (:func:`atls.prepare.prepare`) before any
+run, runs the missing points of the plan (:mod:`atls.bench.plan`) on one backend
+(:func:`atls.sweep.runner.run_points`: the table ``DIR/<suite>/runs.parquet`` as runs
+finish, the progress bar, failed runs as rows), then, into a staging folder published
+at the end (:mod:`atls.bench.outputs`): re-runs each experiment's noise-free runs for
+its figures and recording (:mod:`atls.bench.replay`, checked against the table), builds
+the leaderboard from the table (:mod:`atls.bench.leaderboard`) and writes the report.
+"""
+
+from __future__ import annotations
+
+import datetime
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from atls.bench import figures as bench_figures
+from atls.bench.leaderboard import ExperimentInfo, Leaderboard, build_leaderboard
+from atls.bench.outputs import open_table, output_names, write_report_files
+from atls.bench.plan import Plan, plan as make_plan
+from atls.bench.replay import Replay, replay_experiment
+from atls.bench.report import render_report
+from atls.bench.rules import path_size
+from atls.bench.suite import Suite
+from atls.errors import UsageError
+from atls.sweep.backend import make_backend
+from atls.sweep.runner import check_args, run_points
+
+__all__ = ["BenchResult", "BenchInterrupted", "run_bench", "format_ranking"]
+
+
+class BenchInterrupted(KeyboardInterrupt):
+    """A bench stopped by Ctrl-C or SIGTERM (its message said what was kept); ``result`` is its
+    :class:`BenchResult`, without a leaderboard."""
+
+    def __init__(self, result: "BenchResult") -> None:
+        super().__init__("interrupted")
+        self.result = result
+
+
+@dataclass
+class BenchResult:
+    """What :func:`run_bench` did: the leaderboard (``None`` when interrupted), the folder, the table."""
+
+    leaderboard: Leaderboard | None
+    out_dir: Path
+    table: Path
+    runs: int
+    new_runs: int
+    wall_s: float
+    interrupted: bool = False
+
+    @property
+    def failed(self) -> int:
+        return self.leaderboard.failed_runs if self.leaderboard is not None else 0
+
+
+def _load() -> tuple[float, float, float] | None:
+    try:
+        return os.getloadavg()
+    except OSError:
+        return None
+
+
+def _info(plan: Plan, prepared, name: str, rerun: Replay | None) -> ExperimentInfo:
+    from atls.units import units_of
+
+    sweep = plan.sweeps[name]
+    e = sweep.experiment
+    u = units_of(prepared.robot, prepared.path)
+    n = sweep.base_noise
+    noise = (f"{n.kind} noise of {n.q_pp:g} {u.q} (q) and {n.qdot_pp:g} {u.qdot} (qdot) peak to peak, "
+             f"{len(plan.suite.seeds)} seeds" if plan.noisy(name) and n is not None else None)
+    return ExperimentInfo(name, e.description, str(e.source), sweep.config_hash,
+                          {"q": u.q, "qdot": u.qdot, "tau": u.tau, "x": u.x}, path_size(prepared.path), noise,
+                          e.duration, prepared.timelaw.t_end, f"{name}.rrd" if rerun and rerun.results else None,
+                          rerun.reproduced if rerun else None, list(rerun.mismatches) if rerun else [])
+
+
+def _figures(lb: Leaderboard, reruns: dict[str, Replay], prepared: dict) -> dict[str, tuple[bytes, bytes]]:
+    colors = {s: bench_figures.scaler_color(i) for i, s in enumerate(lb.scalers)}
+    out = {}
+    for x in lb.experiments:
+        rr = reruns[x.name]
+        if not rr.results:
+            continue
+        entries = {e["scaler"]: e for e in lb.entries if e["experiment"] == x.name}
+        sm = bench_figures.small_multiples(rr.results, rr.scalers, [colors[s] for s in rr.scalers],
+                                           prepared[x.name], [entries[s]["verdict"] for s in rr.scalers])
+        ents = list(entries.values())
+        has_ref = any(e.get("t_over_toppra") is not None for e in ents)
+        if not has_ref:  # no TOPP-RA in the suite: completion time over the end of r
+            for e in ents:
+                e["_t_over_r"] = e["t_complete"] / x.r_t_end if e["t_complete"] and x.r_t_end > 0 else None
+        sc = bench_figures.scatter(ents, colors, x.threshold, x.units["q"],
+                                   *(() if has_ref else ("_t_over_r", "completion time / end of r")))
+        for e in ents:
+            e.pop("_t_over_r", None)
+        out[x.name] = (sm, sc)
+    return out
+
+
+def _publish(plan: Plan, prepared: dict, by_id: dict, out_dir: Path, meta: dict[str, Any], recording: bool,
+             stream) -> Leaderboard:
+    """Re-runs, leaderboard, figures, report, recordings: all into a staging folder, published together."""
+    from atls.outputs import staged
+    from atls.recording import record_experiment
+    from atls.summary import json_safe
+
+    suite = plan.suite
+    with staged(out_dir, output_names(suite), True) as stage:
+        reruns = {}
+        for e in suite.experiments:
+            print(f"  re-running {e.name}'s noise-free runs for its figures{' and recording' if recording else ''} ...",
+                  file=stream, flush=True)
+            reruns[e.name] = rr = replay_experiment(plan, e.name, by_id)
+            if recording and rr.results:
+                record_experiment(stage / f"{e.name}.rrd", e.name, rr.results, prepared[e.name])
+            if not rr.reproduced:
+                print(f"atls: warning: {e.name}: the re-runs differ from the table: {'; '.join(rr.mismatches)}",
+                      file=sys.stderr)
+        infos = {e.name: _info(plan, prepared[e.name], e.name, reruns[e.name]) for e in suite.experiments}
+        if not recording:
+            for i in infos.values():
+                i.rrd = None
+        lb = build_leaderboard(plan, by_id, infos, meta)
+        html = render_report(lb, _figures(lb, reruns, prepared), meta)
+        summary = {**meta, "kind": "bench", "suite": suite.name, "ranking": lb.ranking,
+                   "failed_runs": lb.failed_runs, "files": output_names(suite)}
+        write_report_files(stage, lb, html, json_safe(summary))
+    lb.out_dir = out_dir
+    lb.files = [out_dir / n for n in output_names(suite) if (out_dir / n).exists()]
+    return lb
+
+
+def _meta(suite: Suite, backend: str, runs: int, new: int, wall: float, load) -> dict[str, Any]:
+    from atls.filter import IMPLEMENTATION
+    from atls.provenance import versions
+
+    return {"created": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+            "suite_file": str(suite.source), "versions": versions(), "filter_core": IMPLEMENTATION,
+            "backend": backend, "runs": runs, "new_runs": new, "grid_wall_s": wall, "load": load,
+            "seeds": f"{suite.seeds[0]}..{suite.seeds[-1]}" if list(suite.seeds) == list(
+                range(suite.seeds[0], suite.seeds[-1] + 1)) else ", ".join(map(str, suite.seeds)),
+            "overrides": dict(suite.overrides)}
+
+
+def run_bench(suite: Suite, out_root: Path | str = "runs", *, workers: int | None = None, backend: str = "local",
+              address: str | None = None, force: bool = False, resume: bool = False, progress: bool = True,
+              recording: bool = True, stream=None, err=None) -> BenchResult:
+    """Run ``suite`` (see the module text); the report's files appear only when everything is done."""
+    from atls.prepare import prepare
+
+    stream, err = stream or sys.stdout, err or sys.stderr
+    check_args(backend, address, workers, command="atls bench")
+    if force and resume:
+        raise UsageError("atls bench", "--resume", "give --force or --resume, not both")
+    load = _load()
+    plan = make_plan(suite)
+    prepared = {e.name: prepare(e, build_scalers=False) for e in suite.experiments}  # every check before any run
+    chosen = make_backend(backend, workers, address)
+    out_dir = Path(out_root) / suite.name
+    table, kept = open_table(out_dir, suite, plan.jobs, force, resume)
+    by_id = {r["run_id"]: r for r in kept}
+    to_run = [p for p in plan.points if p["run_id"] not in by_id]
+    print(f"bench {suite.name}: {len(suite.experiments)} experiments x {len(suite.scalers)} scalers, "
+          f"{len(plan.points)} runs ({len(plan.points) - len(to_run)} done before, {len(to_run)} to run now) on "
+          f"{chosen.describe()}; table {table}", file=stream, flush=True)
+    order = {p["run_id"]: i for i, p in enumerate(plan.points)}
+
+    def ordered() -> list[dict]:
+        return sorted(by_id.values(), key=lambda r: (order.get(r["run_id"], len(order)), r["run_id"]))
+
+    origin = {"suite": suite.name, "suite_file": str(suite.source),
+              "experiments": {n: j.config_hash for n, j in plan.jobs.items()}}
+    done = run_points(chosen, plan.jobs, to_run, table, by_id, ordered, origin, progress=progress, err=err,
+                      desc="bench")
+    result = BenchResult(None, out_dir, table, len(plan.points), done.new, done.wall_s, done.interrupted)
+    if done.interrupted:
+        print(f"interrupted: {sum(p['run_id'] in by_id for p in plan.points)} of {len(plan.points)} runs are in "
+              f"{table}; `--resume` runs the rest and writes the report", file=err)
+        return result
+    meta = _meta(suite, chosen.describe(), len(plan.points), done.new, done.wall_s, load)
+    try:
+        result.leaderboard = _publish(plan, prepared, by_id, out_dir, meta, recording, stream)
+    except KeyboardInterrupt:
+        print(f"interrupted while writing the report: every run is in {table}; `--resume` writes the report",
+              file=err)
+        result.interrupted = True
+    finally:
+        from atls.sweep import worker
+
+        worker._PREPARED.clear()  # the re-runs' robots and scalers: not kept after the bench
+    return result
+
+
+def format_ranking(lb: Leaderboard) -> str:
+    """The suite's ranking as the command prints it: one line per scaler, its rank per experiment."""
+    from atls.tables import render
+
+    names = [x.name for x in lb.experiments]
+    tier = {(e["experiment"], e["scaler"]): e["tier"] for e in lb.entries}
+    mark = {0: "", 1: " ^", 2: " x", 3: " !"}
+    lines = [(str(r["rank"]), r["scaler"], f"{r['mean_rank']:.2f}", f"{r['clean']}/{r['experiments']}",
+              *(f"{r['ranks'][n]}{mark[tier.get((n, r['scaler']), 3)]}" for n in names)) for r in lb.ranking]
+    table = render(f"bench {lb.suite}: ranking over {len(names)} experiments", ("rank", "scaler", "mean rank",
+                   "clean", *names), lines, left=2)
+    return table + "\n  rank per experiment; ^ a bound crossed, x the path lost, ! a failed run (report.html says where)"
