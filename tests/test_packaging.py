@@ -1,0 +1,32 @@
+"""The wheel's package list in pyproject.toml covers every package of the source tree."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def _setuptools() -> dict:
+    return tomllib.loads((REPO_ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+
+
+def test_every_atls_subpackage_ships_in_the_wheel() -> None:
+    # a subpackage missing from the list is left out of a non-editable install, which an
+    # editable install (the test environment) never notices
+    listed = set(_setuptools()["packages"])
+    found = {
+        ".".join(init.parent.relative_to(REPO_ROOT).parts)
+        for init in (REPO_ROOT / "atls").rglob("__init__.py")
+        if "__pycache__" not in init.parts
+    }
+    assert found <= listed, f"not in [tool.setuptools] packages: {sorted(found - listed)}"
+
+
+def test_every_listed_package_exists() -> None:
+    settings = _setuptools()
+    dirs = settings.get("package-dir", {})
+    for name in settings["packages"]:
+        folder = REPO_ROOT / dirs.get(name, name.replace(".", "/"))
+        assert (folder / "__init__.py").is_file(), f"{name}: no {folder / '__init__.py'}"
