@@ -9,7 +9,7 @@ for the current state of motion, with the measured joint state entering
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -136,6 +136,20 @@ class KBE:
     def terms(self) -> CTTerms:
         """The computed-torque terms of the last ``evaluate`` (for the controller to reuse)."""
         return CTTerms(self.g, self.qdot_d, self.b1, self.b2)
+
+    def route(self, evaluate: Callable[[float, float, np.ndarray, np.ndarray], Bounds] | None = None,
+              terms: CTTerms | None = None) -> None:
+        """While a lean control cycle runs (:mod:`atls.cycle`), ``evaluate`` is its compiled
+        evaluation of the same eqs. (9)-(15) (the same bits) and :meth:`terms` returns its
+        buffers ``terms``; with no arguments this class's own methods are back."""
+        if evaluate is None:
+            self.__dict__.pop("evaluate", None)
+            self.__dict__.pop("terms", None)
+            return
+        if terms is None:
+            raise ValueError("a routed evaluate needs the terms it writes")
+        self.evaluate = evaluate
+        self.terms = lambda: terms
 
     def evaluate(self, x: float, xdot: float, q: np.ndarray, qdot: np.ndarray) -> Bounds:
         g = self.path.evaluate(x, self.g)

@@ -1,6 +1,8 @@
 """Computed-torque control (8) with torque saturation (6), as a MuJoCo control callback.
 
-:class:`ControlCallback` is the 1 kHz sample-and-hold controller: it has the
+This is the reference control cycle (:mod:`atls.cycle` is the same cycle with its
+arithmetic in C, bit for bit).  :class:`ControlCallback` is the 1 kHz
+sample-and-hold controller: it has the
 ``(model, data)`` signature of ``mujoco.set_mjcb_control``, recomputes only at
 its sampling instants and holds ``data.ctrl`` in between.  MuJoCo calls it once
 per forward pass: once per step under Euler, four times under RK4 (at t, t+h/2,
@@ -9,6 +11,8 @@ the model's clock sensor equals ``data.time`` only in the forward pass that
 starts a step (the RK4 stages skip sensors, so the call at t+h, which has the
 same time as the next sample, still sees the stale clock), and a sample
 counter against ``data.time`` with a tolerance of a quarter physics step.
+A loop that calls the controller itself, before each period's first physics step,
+calls :meth:`ControlCallback.sample_now` instead (no tests).
 """
 
 from __future__ import annotations
@@ -126,6 +130,13 @@ class ControlCallback:
         k = self.k
         if k >= self.log.n_samples or t < self.t0 + k * self.T - self.tol:
             return  # between sampling instants: hold
+        self.sample_now(data)
+
+    def sample_now(self, data) -> None:
+        """Sample ``k = self.k`` at once, without the two tests of :meth:`__call__`: what a loop that
+        calls the controller itself before each period's first physics step runs
+        (:meth:`atls.plant.Plant.run_compiled`); the state it reads is the one the callback would see."""
+        k = self.k
         t = self.t0 + k * self.T  # the sampling instant itself, not MuJoCo's accumulated time
         qpos, qvel = data.qpos, data.qvel
         q, qdot = self.sensor.measure(k, qpos, qvel)

@@ -25,15 +25,16 @@ pyplot (Agg canvas), so no display and no global backend switch are needed.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from atls.display import display_limit, has_bounds
 from atls.outputs import atomic_path
 from atls.units import units_of
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = ["paper_figures", "make_paper_figures", "FIGURE_FILES", "select_runs"]
 
@@ -209,6 +210,14 @@ def _plane(ax, result, setup, u: _Units) -> None:
     ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, fontsize=8, frameon=False)
 
 
+def _figure(width: float, height: float) -> "Figure":
+    """A paper-sized figure; matplotlib is imported here, so that a run without figures never loads it
+    (about 0.6 s of a command's start)."""
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(width, height), dpi=DPI, layout="constrained")
+
+
 def _time_axes(fig: Figure, rows: int):
     axes = fig.subplots(rows, 1, sharex=True)
     axes = np.atleast_1d(axes)
@@ -228,7 +237,7 @@ def _run_caption(result) -> str:
 
 
 def _fig5(run, setup, u: _Units) -> Figure:
-    fig = Figure(figsize=(8.5, 10.5), dpi=DPI, layout="constrained")
+    fig = _figure(8.5, 10.5)
     gs = fig.add_gridspec(3, 1, height_ratios=[1.35, 1, 1])
     ax_a = fig.add_subplot(gs[0])
     ax_b = fig.add_subplot(gs[1])
@@ -252,7 +261,7 @@ def _fig5(run, setup, u: _Units) -> Figure:
 
 
 def _fig6(run, setup, u: _Units) -> Figure:
-    fig = Figure(figsize=(8.5, 11), dpi=DPI, layout="constrained")
+    fig = _figure(8.5, 11)
     ax = _time_axes(fig, 4)
     _xdot(ax[0], run, u)
     _xddot(ax[1], run, u)
@@ -267,7 +276,7 @@ def _fig6(run, setup, u: _Units) -> Figure:
 
 
 def _fig7(run, setup, u: _Units) -> Figure:
-    fig = Figure(figsize=(8.5, 4.5), dpi=DPI, layout="constrained")
+    fig = _figure(8.5, 4.5)
     ax = fig.subplots()
     log = run.log
     ax.plot(log.t, log.x, color="C0", lw=1.6, label="x(t), filter output")
@@ -285,7 +294,7 @@ def _fig7(run, setup, u: _Units) -> Figure:
 
 
 def _fig8(without, with_, setup, u: _Units) -> Figure:
-    fig = Figure(figsize=(8.5, 7.5), dpi=DPI, layout="constrained")
+    fig = _figure(8.5, 7.5)
     ax = _time_axes(fig, 2)
     _torques(ax[0], without, setup, u, title=f"without the filter: {_run_caption(without)}")
     _torques(ax[1], with_, setup, u, title=f"with the filter: {_run_caption(with_)}")
@@ -299,7 +308,7 @@ def _fig8(without, with_, setup, u: _Units) -> Figure:
 
 
 def _fig9(run, setup, u: _Units) -> Figure:
-    fig = Figure(figsize=(8.5, 6.5), dpi=DPI, layout="constrained")
+    fig = _figure(8.5, 6.5)
     ax = _time_axes(fig, 2)
     _xdot(ax[0], run, u)
     _xddot(ax[1], run, u)
@@ -310,6 +319,8 @@ def _fig9(run, setup, u: _Units) -> Figure:
 
 
 def _save(fig: Figure, final: Path) -> Path:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
     FigureCanvasAgg(fig)
     with atomic_path(final) as tmp:
         fig.savefig(tmp, format="png", dpi=DPI)

@@ -69,6 +69,19 @@ class Sensor:
         self._nqd = _draw(rng, noise.kind, noise.qdot_pp, shape)
         self._nan = rng.random(n_samples) < noise.nan_rate if noise.nan_rate > 0 else None
 
+    @property
+    def draws(self) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
+        """The run's noise, drawn before it starts: the q and the qdot noise of every sample
+        (``(n_samples, n)`` each, ``None`` without noise) and the dropout mask (``None`` without
+        dropouts); what a compiled measurement (:mod:`atls.cycle`) reads instead of :meth:`measure`."""
+        return self._nq, self._nqd, self._nan
+
+    @property
+    def fallback(self) -> tuple[np.ndarray, np.ndarray]:
+        """What a dropout is replaced by now: the last finite measurement (the state given to
+        :meth:`start` before any)."""
+        return self._last_q, self._last_qdot
+
     def start(self, q0: np.ndarray, qdot0: np.ndarray) -> None:
         """The fallback for a dropout on the very first sample: the plant's initial state."""
         np.copyto(self._last_q, q0)

@@ -1,24 +1,111 @@
 """The plant: MuJoCo steps the robot; joint velocities saturate, eq. (7).
 
 Velocity saturation is a saturated integrator: after every physics step each
-joint velocity is clipped into ``[qdot_min_i, qdot_max_i]``.  The control
-callback is installed for the first physics step of each control period only:
-it would hold its output on every other call anyway, and an installed Python
-callback costs about a microsecond per call (four calls per RK4 step).  It is
-always uninstalled on exit, also on error, so no global survives a run.
+joint velocity is clipped into ``[qdot_min_i, qdot_max_i]``.
+
+Two substep loops, with the same bits:
+
+* :meth:`Plant.run` is the reference, in Python: the controller is a MuJoCo
+  control callback, installed for the first physics step of each control period
+  only (it would hold its output on every other call anyway, and an installed
+  Python callback costs about a microsecond per call, four calls per RK4 step).
+  It is always uninstalled on exit, also on error, so no global survives a run.
+* :meth:`Plant.run_compiled` is the same loop in C (``atls/_cplant.c``): one
+  call runs every period, and the controller is a Python callable with no
+  argument, called before each period's first physics step.  It sees what the
+  callback sees in that step's first forward pass (qpos, qvel and time are those
+  before the step under every integrator: RK4, Euler, implicitfast), so the
+  clock-sensor test of the callback is not needed there.  No MuJoCo callback is
+  installed; a run refuses to start while a control callback is.
+
+``IMPLEMENTATION`` says which loop a run uses by default: ``"C"`` when
+``atls._cplant`` imports, carries this module's ``LOOP_VERSION``, binds to the
+``libmujoco`` the ``mujoco`` module has loaded (same ``mj_version()``) and steps
+a test model to the same bits as ``mujoco.mj_step``; otherwise a
+:class:`PlantFallbackWarning` says why (``C_LOOP_PROBLEM``) and the Python loop
+runs.  ``ATLS_PURE_PYTHON=1`` selects the Python loop without a warning.
 """
 
 from __future__ import annotations
 
+import glob
+import os
+import warnings
+from typing import Callable
+
 import mujoco
 import numpy as np
 
+from atls.filter import CoreFallbackWarning
 from atls.robots import Robot
 
-__all__ = ["Plant", "actuator_map", "CLIP_TOL"]
+__all__ = ["Plant", "actuator_map", "CLIP_TOL", "IMPLEMENTATION", "C_LOOP_PROBLEM", "LOOP_VERSION",
+           "PlantFallbackWarning"]
 
 CLIP_TOL = 1e-9
 """A clip counts as velocity saturation when it exceeds this fraction of the bound."""
+
+LOOP_VERSION = 1
+"""The version of the compiled loop's interface; ``atls/_cplant.c`` carries the same number."""
+
+
+class PlantFallbackWarning(CoreFallbackWarning):
+    """The compiled substep loop was expected but is not used; the (identical, slower) Python loop runs."""
+
+
+_CHECK_XML = """<mujoco><option timestep="1e-3" integrator="RK4"/><worldbody><body>
+<joint name="j" type="hinge" axis="0 1 0" damping="0.1"/><geom type="capsule" size=".02" fromto="0 0 0 .3 0 0"/>
+</body></worldbody><actuator><motor joint="j"/></actuator></mujoco>"""
+
+
+def _steps_like_mujoco(cplant) -> bool:
+    """A pendulum stepped 30 times by the compiled loop and by ``mujoco.mj_step``: the same bits."""
+    m = mujoco.MjModel.from_xml_string(_CHECK_XML)
+    a, b = mujoco.MjData(m), mujoco.MjData(m)
+    for d in (a, b):
+        d.qpos[0], d.ctrl[0] = 0.3, 0.2
+    stepper = cplant.Stepper(m, a, a.qvel, [-0.5], [0.5], [0.0], True)
+    clipped = np.zeros(3, dtype=np.int32)
+    stepper.run(None, 3, 10, clipped)
+    for _ in range(30):
+        mujoco.mj_step(m, b)
+        b.qvel[0] = min(max(b.qvel[0], -0.5), 0.5)
+    return a.qpos.tobytes() == b.qpos.tobytes() and a.qvel.tobytes() == b.qvel.tobytes() and a.time == b.time
+
+
+def _load_loop():
+    """``(atls._cplant or None, implementation name, problem)``: the compiled loop when it is usable."""
+    if os.environ.get("ATLS_PURE_PYTHON"):
+        return None, "Python", None
+    try:
+        from atls import _cplant
+    except ImportError as e:
+        return None, "Python", f"atls._cplant does not import ({e})"
+    if getattr(_cplant, "LOOP_VERSION", None) != LOOP_VERSION:
+        return None, "Python", (f"atls._cplant is a stale build (LOOP_VERSION {getattr(_cplant, 'LOOP_VERSION', None)}"
+                                f", atls.plant {LOOP_VERSION})")
+    if not (hasattr(mujoco.MjModel, "_address") and hasattr(mujoco.MjData, "_address")):
+        return None, "Python", "this mujoco gives no MjModel._address / MjData._address"
+    libs = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco*")))
+    why = [f"no libmujoco beside {mujoco.__file__}"]
+    for lib in libs:
+        try:
+            _cplant.bind(lib, mujoco.mj_version())
+            break
+        except ImportError as e:
+            why.append(str(e))
+    else:
+        return None, "Python", "atls._cplant cannot bind to the loaded libmujoco (" + "; ".join(why[1:] or why) + ")"
+    if not _steps_like_mujoco(_cplant):
+        return None, "Python", "atls._cplant steps a test model to other bits than mujoco.mj_step"
+    return _cplant, "C", None
+
+
+_cplant, IMPLEMENTATION, C_LOOP_PROBLEM = _load_loop()
+if C_LOOP_PROBLEM is not None:
+    warnings.warn(f"{C_LOOP_PROBLEM}; the plant uses its Python substep loop (same results, slower). "
+                  "Rebuild with `pip install -e .`, or set ATLS_PURE_PYTHON=1 to choose the Python loop.",
+                  PlantFallbackWarning, stacklevel=2)
 
 
 def actuator_map(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
@@ -54,9 +141,14 @@ class Plant:
         self.data.qvel[:] = 0.0 if qdot0 is None else qdot0
         mujoco.mj_forward(self.model, self.data)
 
-    def run(self, callback, n_samples: int, substeps: int, clipped: np.ndarray) -> None:
-        """``n_samples`` control periods of ``substeps`` physics steps each.
+    def _tolerances(self) -> list[float]:
+        """Per joint, the clip that counts as saturation: ``CLIP_TOL`` of the larger bound."""
+        return [CLIP_TOL * max(h, -lo) for h, lo in zip(self.qdot_max, self.qdot_min)]
 
+    def run(self, callback, n_samples: int, substeps: int, clipped: np.ndarray) -> None:
+        """``n_samples`` control periods of ``substeps`` physics steps each (the Python reference).
+
+        ``callback`` is a MuJoCo control callback, installed for each period's first step.
         ``clipped[k]`` receives the number of steps of period k after which a
         joint velocity was saturated by more than ``CLIP_TOL`` (relative to its
         bound: a velocity riding its bound to rounding is clipped but not
@@ -69,7 +161,7 @@ class Plant:
         step = mujoco.mj_step
         install = mujoco.set_mjcb_control
         saturate = self.saturate_velocity
-        tol = [CLIP_TOL * max(h, -lo_j) for h, lo_j in zip(hi, lo)]
+        tol = self._tolerances()
         worst = 0.0
         try:
             for k in range(n_samples):
@@ -101,3 +193,22 @@ class Plant:
         finally:
             install(None)
             self.clip_max = worst
+
+    def run_compiled(self, control: Callable[[], object] | None, n_samples: int, substeps: int,
+                     clipped: np.ndarray) -> None:
+        """As :meth:`run`, in C: ``control()`` (no argument; ``None``: no controller) is called before
+        each period's first physics step, and must sample the controller at every call (the clock
+        test of a callback does not apply: nothing is installed).  ``clipped`` is an int32 array.
+
+        Raises RuntimeError where the compiled loop is not available, while a MuJoCo control callback
+        is installed, and for an ``mju_error`` inside ``mj_step`` (with MuJoCo's message)."""
+        if _cplant is None:
+            raise RuntimeError(f"the compiled substep loop is not available: {C_LOOP_PROBLEM or 'ATLS_PURE_PYTHON'}")
+        if mujoco.get_mjcb_control() is not None:
+            raise RuntimeError("a MuJoCo control callback is installed: the compiled loop runs without one")
+        stepper = _cplant.Stepper(self.model, self.data, self.data.qvel, self.qdot_min, self.qdot_max,
+                                  self._tolerances(), self.saturate_velocity)
+        try:
+            stepper.run(control, n_samples, substeps, clipped)
+        finally:
+            self.clip_max = stepper.worst

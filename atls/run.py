@@ -2,11 +2,22 @@
 
 ``run(prepared, spec)`` simulates one run and returns its log and metrics,
 writing nothing; nothing global survives it (the plant uninstalls the MuJoCo
-callback even on error), so runs can go to worker processes unchanged.
+callback even on error, the lean cycle hands the KBE back), so runs can go to
+worker processes unchanged.
+
+Two plant loops and two control cycles give the same bits (``tests/test_plant_compiled.py``
+compares every logged value of every experiment): the compiled loop
+(:meth:`atls.plant.Plant.run_compiled`) with the lean cycle (:mod:`atls.cycle`)
+where they are built, the default; the compiled loop with the reference cycle
+(:class:`atls.control.ControlCallback`, called before each period); and the Python
+loop with the reference cycle as a MuJoCo callback (:meth:`atls.plant.Plant.run`),
+the reference and the fall-back.  ``RunResult.plant_loop`` and ``control_cycle``
+(``"C"`` or ``"Python"``, in summary.json) say which ran.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -14,6 +25,8 @@ from typing import Callable
 
 import numpy as np
 
+from atls import cycle as lean
+from atls import plant as plants
 from atls import scalers
 from atls.config import RunSpec
 from atls.control import ComputedTorque, ControlCallback
@@ -24,7 +37,12 @@ from atls.noise import Sensor
 from atls.plant import Plant
 from atls.prepare import Prepared
 
-__all__ = ["RunResult", "run", "run_all", "FILTER_CORE"]
+__all__ = ["RunResult", "run", "run_all", "FILTER_CORE", "PLANT_LOOP", "CONTROL_CYCLE", "choose"]
+
+PLANT_LOOP = plants.IMPLEMENTATION
+"""The plant loop a run uses by default: ``"C"`` (compiled) or ``"Python"``."""
+CONTROL_CYCLE = lean.IMPLEMENTATION if PLANT_LOOP == "C" else "Python"
+"""The control cycle a run uses by default: ``"C"`` (the lean cycle, in the compiled loop only) or ``"Python"``."""
 
 
 @dataclass
@@ -37,12 +55,38 @@ class RunResult:
     wall_s: float
     realtime_factor: float
     filter_core: str = FILTER_CORE
+    plant_loop: str = "Python"
+    """The substep loop that ran: ``"C"`` (atls/_cplant.c) or ``"Python"`` (the reference)."""
+    control_cycle: str = "Python"
+    """The control cycle that ran: ``"C"`` (the lean cycle, atls/_ccycle.c) or ``"Python"`` (the reference)."""
+
+
+def choose(plant_loop: str | None = None, control_cycle: str | None = None) -> tuple[str, str]:
+    """The ``(plant_loop, control_cycle)`` a run uses: each ``"C"``, ``"Python"`` or ``None`` (the
+    default: compiled where built).  ValueError for another value, for ``"C"`` where it is not built,
+    and for the lean cycle in the Python loop (there the cycle is a MuJoCo callback)."""
+    for name, value in (("plant_loop", plant_loop), ("control_cycle", control_cycle)):
+        if value not in (None, "C", "Python"):
+            raise ValueError(f"{name} must be 'C', 'Python' or None, got {value!r}")
+    loop = plant_loop or PLANT_LOOP
+    if loop == "C" and plants.IMPLEMENTATION != "C":
+        raise ValueError(f"the compiled plant loop is not available: {plants.C_LOOP_PROBLEM or 'ATLS_PURE_PYTHON'}")
+    cycle = control_cycle or (lean.IMPLEMENTATION if loop == "C" else "Python")
+    if cycle == "C" and lean.IMPLEMENTATION != "C":
+        raise ValueError(f"the lean control cycle is not available: {lean.C_CYCLE_PROBLEM or 'ATLS_PURE_PYTHON'}")
+    if cycle == "C" and loop != "C":
+        raise ValueError("the lean control cycle runs in the compiled plant loop only")
+    return loop, cycle
 
 
 def run(prepared: Prepared, spec: RunSpec | str, *,
-        wrap: Callable[[scalers.Scaler], scalers.Scaler] | None = None) -> RunResult:
+        wrap: Callable[[scalers.Scaler], scalers.Scaler] | None = None,
+        plant_loop: str | None = None, control_cycle: str | None = None) -> RunResult:
     """Simulate one run (``spec`` or the name of one of the experiment's runs).  ``wrap``, when
-    given, wraps the scaler for this run (``atls compare`` times each ``sample`` call this way)."""
+    given, wraps the scaler for this run (``atls compare`` times each ``sample`` call this way).
+    ``plant_loop`` and ``control_cycle`` choose the implementations (:func:`choose`; by default
+    the compiled ones where built: the results are the same)."""
+    loop, cycle = choose(plant_loop, control_cycle)
     e = prepared.experiment
     if isinstance(spec, str):
         spec = e.run(spec)
@@ -55,23 +99,41 @@ def run(prepared: Prepared, spec: RunSpec | str, *,
     n_samples = prepared.n_samples
     log = Log(n_samples, robot.n, e.sample_time, plant.h)
     sensor = Sensor(robot.n, n_samples, spec.noise)
-    callback = ControlCallback(
-        scaler, prepared.path, controller, sensor, log, e.sample_time, plant.h,
-        robot.clock_adr, plant.actuator_joint, plant.actuator_gear,
-    )
     g = np.zeros((3, robot.n))
     prepared.path.evaluate(prepared.path.x_start, g)
     plant.reset(g[0])
     sensor.start(plant.data.qpos, plant.data.qvel)
-    callback.reset()
+    scaler.reset()
     t0 = time.perf_counter()
-    plant.run(callback, n_samples, prepared.substeps, log.clipped_steps)
+    _simulate(plant, loop, cycle, (scaler, prepared.path, controller, sensor, log), prepared.substeps, e.sample_time,
+              robot.clock_adr)
     wall = time.perf_counter() - t0
     metrics = compute_metrics(log, robot.limits, prepared.path.x_end, prepared.timelaw.t_end,
                               dropouts=sensor.dropouts, torque_held_samples=controller.held,
                               velocity_clip_max=plant.clip_max)
     sim_time = n_samples * e.sample_time
-    return RunResult(spec, log, metrics, wall, sim_time / wall if wall > 0 else math.inf)
+    return RunResult(spec, log, metrics, wall, sim_time / wall if wall > 0 else math.inf,
+                     plant_loop=loop, control_cycle=cycle)
+
+
+def _simulate(plant: Plant, loop: str, cycle: str, parts: tuple, substeps: int, T: float, clock_adr: int) -> None:
+    """Every control period of the run, in the chosen loop and cycle (``parts``: the scaler, the
+    path, the controller, the sensor and the log, all reset; ``clock_adr``: the clock sensor the
+    reference callback tells a step's start by)."""
+    scaler, path, controller, sensor, log = parts
+    n_samples = log.n_samples
+    if cycle == "C":
+        with lean.LeanCycle(scaler, path, controller, sensor, log, plant.data, plant.actuator_joint,
+                            plant.actuator_gear, T) as lean_cycle:
+            plant.run_compiled(lean_cycle.control(), n_samples, substeps, log.clipped_steps)
+        return
+    callback = ControlCallback(scaler, path, controller, sensor, log, T, plant.h, clock_adr, plant.actuator_joint,
+                               plant.actuator_gear)
+    if loop == "C":
+        plant.run_compiled(functools.partial(callback.sample_now, plant.data), n_samples, substeps,
+                           log.clipped_steps)
+    else:
+        plant.run(callback, n_samples, substeps, log.clipped_steps)
 
 
 def run_all(prepared: Prepared, *, progress: Callable[[RunSpec], None] | None = None) -> list[RunResult]:

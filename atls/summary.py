@@ -25,7 +25,8 @@ def summary_row(result, extra: Mapping[str, Any] | None = None) -> dict[str, Any
     metrics = result.metrics.as_dict()
     row = _spec_fields(result.spec)
     row.update({k: metrics[k] for k in SUMMARY_FIELDS})
-    row.update(wall_s=result.wall_s, realtime_factor=result.realtime_factor, filter_core=result.filter_core)
+    row.update(wall_s=result.wall_s, realtime_factor=result.realtime_factor, filter_core=result.filter_core,
+               plant_loop=result.plant_loop, control_cycle=result.control_cycle)
     for k, v in metrics.items():
         row.setdefault(k, v)
     row.update(extra or {})

@@ -1,12 +1,20 @@
-"""Benchmark: the cost of one control cycle without the physics, per robot.
+"""Benchmark: the cost of one control cycle without the physics, per robot, reference and lean.
 
-One cycle is what the 1 kHz control callback does at a sampling instant:
-measure (with noise), the scaler (KBE (9)-(15) + filter (17)-(31) for ``atls``),
-the joint reference (1), (3), (4), computed torque (8) and saturation (6), the
-write to ``data.ctrl`` and the log row.  The callback is called directly with
-MuJoCo's time and clock set to each sampling instant, the robot held at the
-path's start plus a small offset, so no physics step is timed.  Prints the
-median and 90th percentile in microseconds; target on the Panda: <= 50 us.
+One cycle is what the 1 kHz controller does at a sampling instant: measure (with
+noise), the scaler (KBE (9)-(15) + filter (17)-(31) for ``atls``), the joint
+reference (1), (3), (4), computed torque (8) and saturation (6), the write to
+``data.ctrl`` and the log row.  Two implementations, with the same bits:
+
+* reference: :class:`atls.control.ControlCallback`, called directly with MuJoCo's
+  time and clock set to each sampling instant (the MuJoCo callback of the Python
+  plant loop, the implementation before issue 14);
+* lean: :class:`atls.cycle.LeanCycle`'s per-sample callable, as the compiled plant
+  loop calls it (the default where ``atls._ccycle`` is built).
+
+The robot is held at the path's start plus a small offset, so no physics step is
+timed.  The two alternate in blocks of 1000 cycles, so that the machine's load
+falls on both alike.  Prints the medians and 90th percentiles in microseconds,
+their ratio, and the load average; target on the Panda: lean <= 12 us.
 
     python benchmarks/control_cycle.py [--cycles 20000] [--scaler atls]
 """
@@ -15,58 +23,98 @@ from __future__ import annotations
 
 import argparse
 import gc
+import os
 import statistics
 import time
 
 import numpy as np
 
-from atls import scalers
+from atls import cycle, scalers
 from atls.config import load_experiment
 from atls.control import ComputedTorque, ControlCallback
 from atls.log import Log
 from atls.noise import NoiseSpec, Sensor
 from atls.plant import Plant
-from atls.robots import InverseDynamics
 from atls.prepare import prepare
+from atls.robots import InverseDynamics
 
 EXPERIMENTS = ["paper_cartesian", "planar_2r_spline", "ur5_ellipse", "panda_spline"]
+BLOCK = 1000
 
 
-def time_cycles(name: str, cycles: int, scaler_name: str) -> tuple[float, float, int]:
-    e = load_experiment(name)
-    s = prepare(e, build_scalers=False)
-    robot = s.robot
-    dyn = InverseDynamics(robot)
-    scaler = scalers.build(scaler_name, s.context(dyn))
-    ctl = ComputedTorque(InverseDynamics(robot), robot.limits, np.array(e.kp), np.array(e.kv))
-    plant = Plant(robot)
-    log = Log(cycles, robot.n, e.sample_time, plant.h)
-    sensor = Sensor(robot.n, cycles, NoiseSpec("uniform", 1e-3, 1e-2, 1))
-    cb = ControlCallback(scaler, s.path, ctl, sensor, log, e.sample_time, plant.h, robot.clock_adr,
-                         plant.actuator_joint, plant.actuator_gear)
-    g = np.zeros((3, robot.n))
-    s.path.evaluate(s.path.x_start, g)
-    plant.reset(g[0])
-    m, d = plant.model, plant.data
-    d.qpos[:] += 1e-3
-    cb.reset()
-    clock = robot.clock_adr
-    pc = time.perf_counter_ns
-    ts = [0] * cycles
-    gc.disable()
-    try:
-        for k in range(cycles):
-            t = k * e.sample_time
-            d.time = t
+class _Case:
+    """One implementation's cycle on its own plant, log, sensor and scaler."""
+
+    def __init__(self, prepared, scaler_name: str, cycles: int, lean: bool) -> None:
+        e, robot = prepared.experiment, prepared.robot
+        dyn = InverseDynamics(robot)
+        scaler = scalers.build(scaler_name, prepared.context(dyn))
+        ctl = ComputedTorque(dyn, robot.limits, np.array(e.kp), np.array(e.kv))
+        self.plant = plant = Plant(robot)
+        self.log = log = Log(cycles, robot.n, e.sample_time, plant.h)
+        sensor = Sensor(robot.n, cycles, NoiseSpec("uniform", 1e-3, 1e-2, 1))
+        g = np.zeros((3, robot.n))
+        prepared.path.evaluate(prepared.path.x_start, g)
+        plant.reset(g[0])
+        plant.data.qpos[:] += 1e-3
+        sensor.start(plant.data.qpos, plant.data.qvel)
+        scaler.reset()
+        self.T, self.clock = e.sample_time, robot.clock_adr
+        self.lean = None
+        if lean:
+            self.lean = cycle.LeanCycle(scaler, prepared.path, ctl, sensor, log, plant.data, plant.actuator_joint,
+                                        plant.actuator_gear, e.sample_time).__enter__()
+            self.call = self.lean.control()
+        else:
+            cb = ControlCallback(scaler, prepared.path, ctl, sensor, log, e.sample_time, plant.h, robot.clock_adr,
+                                 plant.actuator_joint, plant.actuator_gear)
+            m, d = plant.model, plant.data
+            self.call = lambda: cb(m, d)
+        self.k = 0
+
+    def block(self, out: list[int]) -> None:
+        d, clock, call, pc = self.plant.data, self.clock, self.call, time.perf_counter_ns
+        for k in range(self.k, self.k + BLOCK):
+            d.time = t = k * self.T
             d.sensordata[clock] = t
             t0 = pc()
-            cb(m, d)
-            ts[k] = pc() - t0
+            call()
+            out.append(pc() - t0)
+        self.k += BLOCK
+
+    def close(self) -> None:
+        if self.lean is not None:
+            self.lean.__exit__(None, None, None)
+
+
+def time_cycles(name: str, cycles: int, scaler_name: str) -> tuple[list[float], list[float], int]:
+    """Per-cycle times [ns] of the reference and the lean cycle (empty where it is not built)."""
+    s = prepare(load_experiment(name), build_scalers=False)
+    blocks = max(1, cycles // BLOCK)
+    ref = _Case(s, scaler_name, blocks * BLOCK, lean=False)
+    lean = _Case(s, scaler_name, blocks * BLOCK, lean=True) if cycle.IMPLEMENTATION == "C" else None
+    t_ref: list[int] = []
+    t_lean: list[int] = []
+    gc.disable()
+    try:
+        for _ in range(blocks):
+            ref.block(t_ref)
+            if lean is not None:
+                lean.block(t_lean)
     finally:
         gc.enable()
-    assert cb.k == cycles, "the callback skipped a sampling instant"
-    ts.sort()
-    return statistics.median(ts) / 1e3, ts[int(0.9 * cycles)] / 1e3, robot.n
+        if lean is not None:
+            lean.close()
+    assert ref.log.length == blocks * BLOCK, "the callback skipped a sampling instant"
+    if lean is not None:
+        assert lean.log.length == blocks * BLOCK
+        assert np.array_equal(lean.log.table, ref.log.table, equal_nan=True), "the lean cycle logged other values"
+    return t_ref, t_lean, s.robot.n
+
+
+def _stats(ts: list[int]) -> tuple[float, float]:
+    ts = sorted(ts)
+    return statistics.median(ts) / 1e3, ts[int(0.9 * len(ts))] / 1e3
 
 
 def main() -> None:
@@ -76,12 +124,21 @@ def main() -> None:
     args = ap.parse_args()
     from atls.filter import IMPLEMENTATION
 
-    print(f"control cycle without physics, scaler {args.scaler}, filter core {IMPLEMENTATION}, "
-          f"{args.cycles} cycles each")
-    print(f"{'experiment':<20}{'joints':>7}{'median us':>11}{'p90 us':>9}{'of 1 ms':>9}")
+    la = os.getloadavg()
+    print(f"control cycle without physics, scaler {args.scaler}, filter core {IMPLEMENTATION}, lean cycle "
+          f"{cycle.IMPLEMENTATION}, {args.cycles} cycles each; load average {la[0]:.2f} {la[1]:.2f} {la[2]:.2f}")
+    print(f"{'experiment':<20}{'joints':>7}{'ref median us':>15}{'ref p90':>9}{'lean median us':>16}{'lean p90':>10}"
+          f"{'lean/ref':>10}{'lean of 1 ms':>14}")
     for name in EXPERIMENTS:
-        med, p90, n = time_cycles(name, args.cycles, args.scaler)
-        print(f"{name:<20}{n:>7}{med:>11.2f}{p90:>9.2f}{med / 1e3:>9.1%}")
+        t_ref, t_lean, n = time_cycles(name, args.cycles, args.scaler)
+        med, p90 = _stats(t_ref)
+        line = f"{name:<20}{n:>7}{med:>15.2f}{p90:>9.2f}"
+        if t_lean:
+            lmed, lp90 = _stats(t_lean)
+            line += f"{lmed:>16.2f}{lp90:>10.2f}{lmed / med:>10.2f}{lmed / 1e3:>14.1%}"
+        print(line)
+    la = os.getloadavg()
+    print(f"after: load average {la[0]:.2f} {la[1]:.2f} {la[2]:.2f}")
 
 
 if __name__ == "__main__":

@@ -1,6 +1,9 @@
 """The sample-and-hold control callback and the computed-torque law (8) with saturation (6).
 
-The two ways of installing the callback are compared on the same runs:
+These tests run the reference: the Python plant loop with the callback installed
+(``plant_loop="Python"``; tests/test_plant_compiled.py checks that the compiled
+loop and the lean cycle give the same bits).  The two ways of installing the
+callback are compared on the same runs:
 ``Plant.run`` installs it for the first physics step of each control period;
 here it is installed once, PERMANENTLY, so that MuJoCo calls it on every
 forward pass (4 per RK4 step, 1 per Euler step), and the plant is stepped by
@@ -106,12 +109,12 @@ def _runs(experiment, name, monkeypatch, **changes):
     """The same run twice: through Plant.run, and with the callback installed permanently."""
     e = dataclasses.replace(experiment, duration=DURATION, **changes)
     spec = e.run(name)
-    ref = run(prepare(e), spec)
+    ref = run(prepare(e), spec, plant_loop="Python")
     assert mujoco.get_mjcb_control() is None
     rec = _Recorder()
     with monkeypatch.context() as mp:
         mp.setattr(atls.plant.Plant, "run", lambda self, *a: rec(self, *a))
-        perm = run(prepare(e), spec)
+        perm = run(prepare(e), spec, plant_loop="Python")
     assert mujoco.get_mjcb_control() is None
     return e, ref, perm, rec
 
@@ -190,7 +193,7 @@ def test_plant_run_calls_the_callback_once_per_period_under_rk4(experiment, monk
         seen["n"] = n_samples
 
     monkeypatch.setattr(atls.plant.Plant, "run", spy)
-    res = run(prepare(e), e.run("filter"))
+    res = run(prepare(e), e.run("filter"), plant_loop="Python")
     # installed for the first of the period's ten RK4 steps: 4 calls, one of them a sample
     assert seen["cb"].calls == 4 * seen["n"]
     assert seen["cb"].k == seen["n"] == res.log.length
@@ -217,7 +220,7 @@ def test_samples_are_taken_at_exactly_k_T(experiment, monkeypatch):
 
         monkeypatch.setattr(atls.plant.Plant, "run", spy)
         e = dataclasses.replace(experiment, duration=2.5, timestep=h)
-        res = run(prepare(e), e.run("no_filter"))
+        res = run(prepare(e), e.run("no_filter"), plant_loop="Python")
         k = np.arange(res.log.length)
         t_scaler = np.array([s[1] for s in seen["scaler"].samples])
         print(f"\nh = {h}: largest |t_scaler - k T| = {np.abs(t_scaler - k * e.sample_time).max():.2e} s, "
@@ -324,7 +327,7 @@ def test_callback_maps_torques_through_gears_and_actuator_order(experiment, tmp_
                             **_fast_no_filter(experiment))
     rec = _Recorder()
     monkeypatch.setattr(atls.plant.Plant, "run", lambda self, *a: rec(self, *a))
-    res = run(prepare(dataclasses.replace(e, duration=DURATION)), e.run("no_filter"))
+    res = run(prepare(dataclasses.replace(e, duration=DURATION)), e.run("no_filter"), plant_loop="Python")
     n, s = rec.n_samples, rec.substeps
     tau = res.log.tau
     assert np.any(np.abs(tau) == 15.0)  # saturated samples included

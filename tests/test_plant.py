@@ -57,7 +57,7 @@ def test_velocity_never_exceeds_its_bound(integrator):
     robot, plant = _plant(integrator)
     cb = ConstantTorque(robot, [-15.0, 15.0])
     clipped = np.zeros(n_steps, dtype=np.int32)
-    plant.run(cb, n_steps, 1, clipped)  # one step per period: the callback sees every step start
+    plant.run(cb, n_steps, 1, clipped)  # one step per period: the callback sees every step start (the reference loop)
     assert mujoco.get_mjcb_control() is None
     v = np.array(cb.qvel_at_start[1:] + [plant.data.qvel.copy()])  # the velocity after each step
     assert v.shape == (n_steps, 2)
@@ -206,20 +206,21 @@ def _raising_scaler(at_sample):
     return factory
 
 
+@pytest.mark.parametrize("loop", ["Python", None])  # None: the default, compiled where built
 @pytest.mark.parametrize("at_sample", [0, 37])
 @pytest.mark.parametrize("integrator", ["RK4", "EULER"])
-def test_callback_uninstalled_when_the_scaler_raises(experiment, monkeypatch, at_sample, integrator):
+def test_callback_uninstalled_when_the_scaler_raises(experiment, monkeypatch, at_sample, integrator, loop):
     scalers.register("test_raising")(_raising_scaler(at_sample))
     e = dataclasses.replace(experiment, duration=0.1, integrator=integrator)
     assert mujoco.get_mjcb_control() is None
     try:
         with pytest.raises(Boom, match=f"sample {at_sample}"):
-            run(prepare(e), RunSpec("boom", "test_raising"))
+            run(prepare(e), RunSpec("boom", "test_raising"), plant_loop=loop)
     finally:
         scalers.REGISTRY.discard("test_raising")
     assert mujoco.get_mjcb_control() is None
     # and the next run is unaffected
-    res = run(prepare(e), e.run("no_filter"))
+    res = run(prepare(e), e.run("no_filter"), plant_loop=loop)
     assert res.log.length == 101
     assert mujoco.get_mjcb_control() is None
 

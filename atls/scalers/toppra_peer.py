@@ -33,15 +33,13 @@ are not used) and its computed-torque terms, which the controller reuses.
 from __future__ import annotations
 
 import bisect
+import functools
+import importlib.util
 import math
 import time
 from typing import Any
 
 import numpy as np
-import toppra
-from toppra.constraint import DiscretizationType, JointVelocityConstraint, LinearConstraint
-from toppra.constraint.linear_constraint import canlinear_colloc_to_interpolate
-from toppra.interpolator import AbstractGeometricPath
 
 from atls.bounds import KBE, shrunk_torque_range
 from atls.lookahead import PathDynamics, path_dynamics
@@ -52,50 +50,65 @@ from atls.scalers import TORQUE_MARGIN, Option, PathSample, ScalerContext, regis
 __all__ = ["ToppraScaler", "TimeOptimalProfile", "time_optimal_profile"]
 
 
-class _GeometricPath(AbstractGeometricPath):
-    """Our :class:`atls.paths.Path` seen by toppra (exact derivatives, evaluated point by point)."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self._g = np.zeros((3, path.n))
-
-    def __call__(self, path_positions, order: int = 0) -> np.ndarray:
-        s = np.asarray(path_positions, dtype=float)
-        flat = np.atleast_1d(s)
-        out = np.empty((flat.size, self.path.n))
-        for i, si in enumerate(flat):
-            out[i] = self.path.evaluate(float(si), self._g)[order]
-        return out[0] if s.ndim == 0 else out
-
-    @property
-    def dof(self) -> int:
-        return self.path.n
-
-    @property
-    def path_interval(self) -> np.ndarray:
-        return np.array([self.path.x_start, self.path.x_end])
+if importlib.util.find_spec("toppra") is None:  # reported by the registry as unavailable, as an import would be
+    raise ModuleNotFoundError("No module named 'toppra'", name="toppra")
 
 
-class _TorqueConstraint(LinearConstraint):
-    """``tau_min <= a u + b x + c <= tau_max`` with given per-gridpoint ``a, b, c`` (interpolation scheme)."""
+@functools.cache
+def _toppra():
+    """toppra, imported on first use (it costs about a second: it imports matplotlib), and the two
+    classes that adapt our path and torque constraint to it: ``(toppra, GeometricPath, TorqueConstraint)``."""
+    import toppra
+    from toppra.constraint import DiscretizationType, LinearConstraint
+    from toppra.constraint.linear_constraint import canlinear_colloc_to_interpolate
+    from toppra.interpolator import AbstractGeometricPath
 
-    def __init__(self, a: np.ndarray, b: np.ndarray, c: np.ndarray, tau_min: np.ndarray, tau_max: np.ndarray,
-                 gridpoints: np.ndarray) -> None:
-        super().__init__()
-        self.a, self.b, self.c = a, b, c
-        self.dof = a.shape[1]
-        self.tau_min, self.tau_max = tau_min, tau_max
-        self.grid = gridpoints
-        self.identical = True
-        self.set_discretization_type(DiscretizationType.Interpolation)
+    class GeometricPath(AbstractGeometricPath):
+        """Our :class:`atls.paths.Path` seen by toppra (exact derivatives, evaluated point by point)."""
 
-    def compute_constraint_params(self, path, gridpoints, *args, **kwargs):
-        if gridpoints.shape != self.grid.shape or not np.array_equal(gridpoints, self.grid):
-            raise ValueError("the torque constraint was built for other gridpoints")
-        n = self.dof
-        F = np.vstack([np.eye(n), -np.eye(n)])
-        g = np.concatenate([self.tau_max, -self.tau_min])
-        return canlinear_colloc_to_interpolate(self.a, self.b, self.c, F, g, None, None, gridpoints, identical=True)
+        def __init__(self, path: Path) -> None:
+            self.path = path
+            self._g = np.zeros((3, path.n))
+
+        def __call__(self, path_positions, order: int = 0) -> np.ndarray:
+            s = np.asarray(path_positions, dtype=float)
+            flat = np.atleast_1d(s)
+            out = np.empty((flat.size, self.path.n))
+            for i, si in enumerate(flat):
+                out[i] = self.path.evaluate(float(si), self._g)[order]
+            return out[0] if s.ndim == 0 else out
+
+        @property
+        def dof(self) -> int:
+            return self.path.n
+
+        @property
+        def path_interval(self) -> np.ndarray:
+            return np.array([self.path.x_start, self.path.x_end])
+
+    class TorqueConstraint(LinearConstraint):
+        """``tau_min <= a u + b x + c <= tau_max`` with given per-gridpoint ``a, b, c`` (interpolation scheme)."""
+
+        def __init__(self, a: np.ndarray, b: np.ndarray, c: np.ndarray, tau_min: np.ndarray, tau_max: np.ndarray,
+                     gridpoints: np.ndarray) -> None:
+            super().__init__()
+            self.a, self.b, self.c = a, b, c
+            self.dof = a.shape[1]
+            self.tau_min, self.tau_max = tau_min, tau_max
+            self.grid = gridpoints
+            self.identical = True
+            self.set_discretization_type(DiscretizationType.Interpolation)
+
+        def compute_constraint_params(self, path, gridpoints, *args, **kwargs):
+            if gridpoints.shape != self.grid.shape or not np.array_equal(gridpoints, self.grid):
+                raise ValueError("the torque constraint was built for other gridpoints")
+            n = self.dof
+            F = np.vstack([np.eye(n), -np.eye(n)])
+            g = np.concatenate([self.tau_max, -self.tau_min])
+            return canlinear_colloc_to_interpolate(self.a, self.b, self.c, F, g, None, None, gridpoints,
+                                                   identical=True)
+
+    return toppra, GeometricPath, TorqueConstraint
 
 
 class TimeOptimalProfile:
@@ -161,14 +174,15 @@ def time_optimal_profile(path: Path, dynamics: InverseDynamics, limits: Limits, 
     ss = np.linspace(path.x_start, path.x_end, int(grid_points))
     dyn = path_dynamics(dynamics, path, limits, ss)
     tau_min, tau_max = shrunk_torque_range(limits, torque_margin)
-    gpath = _GeometricPath(path)
-    velocity = JointVelocityConstraint(np.column_stack([limits.qdot_min, limits.qdot_max]))
+    toppra, GeometricPath, TorqueConstraint = _toppra()
+    gpath = GeometricPath(path)
+    velocity = toppra.constraint.JointVelocityConstraint(np.column_stack([limits.qdot_min, limits.qdot_max]))
     sd_prev = np.zeros(ss.size)
     sd = None
     iterations = 0
     for iterations in range(1, max_iterations + 1):
         c = dyn.g + dyn.f * sd_prev[:, None]
-        torque = _TorqueConstraint(dyn.a, dyn.b, c, tau_min, tau_max, ss)
+        torque = TorqueConstraint(dyn.a, dyn.b, c, tau_min, tau_max, ss)
         algo = toppra.algorithm.TOPPRA([velocity, torque], gpath, gridpoints=ss, solver_wrapper="seidel",
                                        parametrizer="ParametrizeConstAccel")
         result = algo.compute_parameterization(0.0, 0.0)

@@ -1,0 +1,275 @@
+"""The lean control cycle: the reference cycle of :mod:`atls.control` with its arithmetic in C.
+
+At each sampling instant it does what :class:`atls.control.ControlCallback` does,
+with the same bits in every logged value: the measurement (noise, dropout hold),
+the scaler, the joint reference (1), (3), (4), the computed torque (8) (written as
+(9) when the scaler hands its KBE's terms), the saturation (6), ``data.ctrl`` and
+the log row.  What changes is where the arithmetic runs: the numpy glue (about
+45 small array operations and temporaries, two ``tolist`` and two Python loops
+over the joints per sample) is one C kernel (``atls/_ccycle.c``), called three
+times per sample; Python keeps the scaler, the path ``Gamma(x)``, Pinocchio's
+RNEA, the time-law and the filter step (itself in C, :mod:`atls.filter`).
+
+* The measurement goes into two arrays registered with the kernel; they are the
+  ``q``, ``qdot`` the scaler gets.
+* A scaler whose ``kbe`` is an :class:`atls.bounds.KBE` has it routed through the
+  kernel for the run (:meth:`atls.bounds.KBE.route`): per evaluation the path, the
+  two RNEA calls of (10)-(11) and one kernel call for ``b2`` (11) and the bounds
+  (12)-(15).  The KBE and the controller share their terms: ``Gamma`` is ``q_d``,
+  ``Gamma' xdot`` is ``qdot_d`` and RNEA's velocity, ``Gamma'' xdot^2`` RNEA's
+  acceleration and the first term of ``qddot_d``, and ``b1``, ``b2`` give the torque
+  (9), the paper's point that the KBE reuses the controller's terms.
+* A scaler with no terms (``none``) gets the reference (3), (4) and the torque (8)
+  from the kernel around one RNEA call; terms that are not the kernel's (a scaler
+  with its own KBE) are copied into its buffers first.  Any scaler runs.
+* The log is the run's one preallocated table; the kernel writes row k once.
+
+It runs in the compiled plant loop (:meth:`atls.plant.Plant.run_compiled`), called
+before each period's first physics step.  ``IMPLEMENTATION`` is ``"C"`` when
+``atls._ccycle`` imports, carries this module's ``CYCLE_VERSION``, the layouts it
+relies on hold (``PathSample``, ``Bounds``, the log's signals) and it gives the
+reference's bits on a check at import; otherwise a :class:`CycleFallbackWarning`
+says why (``C_CYCLE_PROBLEM``) and runs use the reference cycle.
+``ATLS_PURE_PYTHON=1`` selects the reference cycle without a warning.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from typing import Callable
+
+import numpy as np
+import pinocchio as pin
+
+from atls.bounds import KBE, CTTerms, acceleration_bounds, velocity_bound
+from atls.control import ComputedTorque
+from atls.filter import Bounds, CoreFallbackWarning
+from atls.log import SCALARS, VECTORS, Log
+from atls.noise import NoiseSpec, Sensor
+from atls.robots import Limits
+from atls.scalers import PathSample, Scaler
+
+__all__ = ["LeanCycle", "IMPLEMENTATION", "C_CYCLE_PROBLEM", "CYCLE_VERSION", "CycleFallbackWarning"]
+
+CYCLE_VERSION = 1
+"""The version of the kernel's interface; ``atls/_ccycle.c`` carries the same number."""
+
+_SIGNALS = ("t", "r", "rdot", "x", "xdot", "xddot", "u_min", "u_max", "v_min", "v_max", "infeasible",
+            "q", "qdot", "q_meas", "qdot_meas", "q_d", "qdot_d", "qddot_d", "tau_cmd", "tau")
+"""The log signals the kernel writes, in the order of its column table."""
+
+
+class CycleFallbackWarning(CoreFallbackWarning):
+    """The lean control cycle was expected but is not used; the (identical, slower) reference cycle runs."""
+
+
+def _make_kernel(module, log: Log, qpos: np.ndarray, qvel: np.ndarray, ctrl: np.ndarray, buffers: list[np.ndarray],
+                 sensor: Sensor, controller: ComputedTorque, joints: list[int], gears: list[float], T: float,
+                 t0: float):
+    """An ``atls._ccycle.Kernel`` on the run's log table, MuJoCo's qpos, qvel and ctrl, the cycle's
+    ``buffers`` (g, v, a, q, qdot, b1, b2), the sensor's draws and the controller's constants."""
+    ctl = np.vstack([controller.kp, controller.kv, controller.dynamics.friction, controller.tau_min,
+                     controller.tau_max])
+    columns = [log.column(s) for s in _SIGNALS[: len(SCALARS)]]
+    columns += [log.column(v).start for v in _SIGNALS[len(SCALARS):]]
+    return module.Kernel(log.n, log.n_samples, log.table.shape[1], float(t0), float(T), log.table, qpos, qvel, ctrl,
+                         *buffers, *sensor.draws, ctl, np.vstack(sensor.fallback), controller.tau,
+                         controller.saturate, joints, gears, columns, Bounds)
+
+
+class LeanCycle:
+    """The lean cycle of one run: ``with LeanCycle(...) as cycle: plant.run_compiled(cycle.control(), ...)``.
+
+    Built after the plant, sensor, controller and scaler are reset; leaving the ``with`` block
+    hands back the KBE (:meth:`atls.bounds.KBE.route`), the counters (``sensor.dropouts``,
+    ``controller.held``) and the rows written (``log.length``), also on error.
+    """
+
+    def __init__(self, scaler: Scaler, path, controller: ComputedTorque, sensor: Sensor, log: Log, data,
+                 actuator_joint: np.ndarray, actuator_gear: np.ndarray, T: float, t0: float = 0.0) -> None:
+        if _ccycle is None:
+            raise RuntimeError(f"the lean control cycle is not available: {C_CYCLE_PROBLEM or 'ATLS_PURE_PYTHON'}")
+        n = log.n
+        self.scaler, self.path, self.controller, self.sensor, self.log = scaler, path, controller, sensor, log
+        self.g = np.zeros((3, n))
+        self.v, self.a, self.q, self.qdot, self.b1, self.b2 = (np.zeros(n) for _ in range(6))
+        self.terms = CTTerms(self.g, self.v, self.b1, self.b2)
+        self.kernel = _make_kernel(_ccycle, log, data.qpos, data.qvel, data.ctrl,
+                                   [self.g, self.v, self.a, self.q, self.qdot, self.b1, self.b2], sensor, controller,
+                                   [int(j) for j in actuator_joint], [float(x) for x in actuator_gear], T, t0)
+        kbe = getattr(scaler, "kbe", None)
+        self.kbe = kbe if type(kbe) is KBE else None
+
+    def __enter__(self) -> "LeanCycle":
+        if self.kbe is not None:
+            kbe = self.kbe
+            self.kernel.use_kbe(np.vstack([kbe.kp, kbe.kv, kbe.dynamics.friction, kbe.tau_min, kbe.tau_max,
+                                           kbe.qdot_min, kbe.qdot_max]))
+            kbe.route(self._kbe_evaluate(kbe), self.terms)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.kbe is not None:
+            self.kbe.route()
+        self.sensor.dropouts += self.kernel.dropouts
+        self.controller.held += self.kernel.held
+        self.log.length = self.kernel.k
+
+    def _kbe_evaluate(self, kbe: KBE) -> Callable[[float, float, np.ndarray, np.ndarray], Bounds]:
+        """``kbe.evaluate`` through the kernel: ``Gamma(x)``, ``b1 = H Gamma'`` (10) and the model
+        terms of ``b2`` (11) by Pinocchio, then (11)-(15) in C."""
+        path_eval, pre, bounds, rnea = kbe.path.evaluate, self.kernel.pre, self.kernel.bounds, pin.rnea
+        dyn = kbe.dynamics
+        m, d, mh, dh = dyn.model, dyn.data, dyn.model_h, dyn.data_h
+        g, v, a, zero = self.g, self.v, self.a, np.zeros(self.log.n)
+        g0, g1 = g[0], g[1]
+
+        def evaluate(x: float, xdot: float, q: np.ndarray, qdot: np.ndarray) -> Bounds:
+            path_eval(x, g)
+            pre(xdot)
+            return bounds(rnea(mh, dh, g0, zero, g1), rnea(m, d, g0, v, a), q, qdot)
+
+        return evaluate
+
+    def control(self) -> Callable[[], None]:
+        """The per-sample callable (no argument) for :meth:`atls.plant.Plant.run_compiled`."""
+        kernel = self.kernel
+        measure, finish, finish_command = kernel.measure, kernel.finish, kernel.finish_command
+        reference = kernel.reference
+        sample, path_eval, rnea, copyto = self.scaler.sample, self.path.evaluate, pin.rnea, np.copyto
+        dyn = self.controller.dynamics
+        m, d = dyn.model, dyn.data
+        q, qdot, g, v, b1, b2, terms = self.q, self.qdot, self.g, self.v, self.b1, self.b2, self.terms
+        a, g0 = self.a, self.g[0]
+
+        def control() -> None:
+            k, t = measure()
+            ps = sample(k, t, q, qdot)
+            given = ps.terms
+            if given is terms:  # the routed KBE's: (9) on the kernel's own buffers
+                finish(ps)
+            elif given is None:  # (3), (4), then (8) on one RNEA
+                path_eval(ps.x, g)
+                reference(ps.xdot, ps.xddot)
+                finish_command(ps, rnea(m, d, g0, v, a))
+            else:  # another KBE's terms, copied in
+                copyto(g, given.g)
+                copyto(v, given.qdot_d)
+                copyto(b1, given.b1)
+                copyto(b2, given.b2)
+                finish(ps)
+
+        return control
+
+
+class _CheckDynamics:
+    """What :class:`ComputedTorque` reads of a dynamics model outside ``command``: the friction."""
+
+    def __init__(self, friction: np.ndarray) -> None:
+        self.friction = friction
+
+
+class _Check:
+    """A synthetic run of 3 joints and 6 samples through every branch of the kernel (noise, dropouts,
+    a zero Gamma'_i, both torque laws, saturation), against the reference code, value by value."""
+
+    n, ns, t0, T = 3, 6, 0.25, 1e-3
+
+    def __init__(self, module) -> None:
+        n, rng = self.n, np.random.default_rng(14)
+        self.rng, self.log = rng, Log(self.ns, n, self.T, 1e-4)
+        self.qpos, self.qvel, self.ctrl = rng.normal(size=n), rng.normal(size=n), np.zeros(n)
+        self.sensor = Sensor(n, self.ns, NoiseSpec("uniform", 0.3, 0.5, seed=3, nan_rate=0.3))
+        self.sensor.start(self.qpos, self.qvel)
+        limits = Limits(-np.array([2.0, 3.0, 1.0]), np.array([2.5, 3.0, 1.5]), -np.ones(n), np.ones(n))
+        self.ctl = ComputedTorque(_CheckDynamics(rng.normal(size=n)), limits, rng.uniform(1, 9, n),
+                                  rng.uniform(1, 9, n))
+        self.buffers = [np.zeros((3, n))] + [np.zeros(n) for _ in range(6)]
+        self.kernel = _make_kernel(module, self.log, self.qpos, self.qvel, self.ctrl, self.buffers, self.sensor,
+                                   self.ctl, [0, 1, 2], [1.0, 1.0, 1.0], self.T, self.t0)
+        self.kp, self.kv, self.fric = rng.uniform(1, 9, n), rng.uniform(1, 9, n), rng.normal(size=n)
+        self.lo, self.hi, self.vlo, self.vhi = [-1.0, -2.0, -0.5], [1.5, 2.0, 0.5], [-1.0] * n, [1.2] * n
+        self.kernel.use_kbe(np.vstack([self.kp, self.kv, self.fric, self.lo, self.hi, self.vlo, self.vhi]))
+
+    def run(self) -> str | None:
+        for k in range(self.ns):
+            problem = self.sample(k)
+            if problem is not None:
+                return problem
+        return None if self.kernel.dropouts == self.sensor.dropouts else "the dropout count"
+
+    def sample(self, k: int) -> str | None:
+        g, v, a, q, qdot, b1, b2 = self.buffers
+        kernel, rng, log = self.kernel, self.rng, self.log
+        t = self.t0 + k * self.T
+        mq, mqd = self.sensor.measure(k, self.qpos, self.qvel)
+        if kernel.measure() != (k, t) or q.tobytes() != mq.tobytes() or qdot.tobytes() != mqd.tobytes():
+            return "the measurement"
+        g[:] = rng.normal(size=(3, self.n))
+        g[1, k % self.n] = 0.0
+        xdot, xddot, h, rn = float(rng.normal()), 50 * float(rng.normal()), rng.normal(size=self.n), \
+            rng.normal(size=self.n)
+        kernel.pre(xdot)
+        b = kernel.bounds(h, rn, q.copy(), qdot)
+        w2 = rn + self.fric * (g[1] * xdot)  # the KBE's arithmetic (atls.bounds.KBE.evaluate)
+        w2 += (g[0] - q) * self.kp
+        w2 += (g[1] * xdot - qdot) * self.kv
+        want = acceleration_bounds(h.tolist(), w2.tolist(), self.lo, self.hi) + (
+            0.0, velocity_bound(g[1].tolist(), self.vlo, self.vhi))
+        if type(b) is not Bounds or b1.tobytes() != h.tobytes() or b2.tobytes() != w2.tobytes() \
+                or np.array(b).tobytes() != np.array(want).tobytes():
+            return "the KBE's b2 (11) or bounds (12)-(15)"
+        ps = PathSample(0.1 * k, xdot, xddot, 0.2, 0.3, b, k == 2, None)
+        qdd = g[2] * (xdot * xdot)  # atls.paths.joint_reference and atls.control.ComputedTorque
+        qdd += g[1] * xddot
+        if k % 2:
+            kernel.finish(ps)
+            tc = h * xddot + w2
+        else:
+            kernel.reference(xdot, xddot)
+            kernel.finish_command(ps, rn)
+            tc = rn + self.ctl.dynamics.friction * (g[1] * xdot)
+            tc += self.ctl.kp * (g[0] - q)
+            tc += self.ctl.kv * (g[1] * xdot - qdot)
+        tau = self.ctl.saturated(tc)
+        row = log.table[k]
+        scalars = np.array([t, 0.2, 0.3, 0.1 * k, xdot, xddot, *b, 1.0 if k == 2 else 0.0])
+        pairs = [(row[log.column("tau_cmd")], tc), (row[log.column("qddot_d")], qdd), (row[log.column("tau")], tau),
+                 (self.ctrl, tau), (row[: len(SCALARS)], scalars), (row[log.column("q_meas")], q)]
+        if any(x.tobytes() != y.tobytes() for x, y in pairs):
+            return "the torque (8)/(9), the saturation (6) or the log row"
+        return None
+
+
+def _load_kernel():
+    """``(atls._ccycle or None, implementation name, problem)``: the kernel when it is usable."""
+    if os.environ.get("ATLS_PURE_PYTHON"):
+        return None, "Python", None
+    try:
+        from atls import _ccycle
+    except ImportError as e:
+        return None, "Python", f"atls._ccycle does not import ({e})"
+    if getattr(_ccycle, "CYCLE_VERSION", None) != CYCLE_VERSION:
+        return None, "Python", (f"atls._ccycle is a stale build (CYCLE_VERSION "
+                                f"{getattr(_ccycle, 'CYCLE_VERSION', None)}, atls.cycle {CYCLE_VERSION})")
+    layout = (PathSample._fields[:7] == ("x", "xdot", "xddot", "r", "rdot", "bounds", "infeasible")
+              and Bounds._fields == ("u_min", "u_max", "v_min", "v_max") and set(_SIGNALS) == set(SCALARS + VECTORS)
+              and CTTerms._fields == ("g", "qdot_d", "b1", "b2"))
+    if not layout:
+        return None, "Python", "the PathSample, Bounds or log layout is not the one atls._ccycle was written for"
+    try:
+        problem = _Check(_ccycle).run()
+    except Exception as e:  # noqa: BLE001 - a kernel that raises on the check is not usable either
+        problem = f"{type(e).__name__}: {e}"
+    if problem is not None:
+        return None, "Python", (f"atls._ccycle gives other bits than the reference cycle ({problem}; compiled "
+                                "with floating-point contraction or fast-math? it needs -ffp-contract=off)")
+    return _ccycle, "C", None
+
+
+_ccycle, IMPLEMENTATION, C_CYCLE_PROBLEM = _load_kernel()
+if C_CYCLE_PROBLEM is not None:
+    warnings.warn(f"{C_CYCLE_PROBLEM}; runs use the reference control cycle (same results, slower). "
+                  "Rebuild with `pip install -e .`, or set ATLS_PURE_PYTHON=1 to choose it.",
+                  CycleFallbackWarning, stacklevel=2)
