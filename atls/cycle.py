@@ -35,16 +35,15 @@ says why (``C_CYCLE_PROBLEM``) and runs use the reference cycle.
 
 from __future__ import annotations
 
-import os
-import warnings
 from typing import Callable
 
 import numpy as np
 import pinocchio as pin
 
+from atls import compiled
 from atls.bounds import KBE, CTTerms, acceleration_bounds, velocity_bound
 from atls.control import ComputedTorque
-from atls.filter import Bounds, CoreFallbackWarning
+from atls.filter import Bounds
 from atls.log import SCALARS, VECTORS, Log
 from atls.noise import NoiseSpec, Sensor
 from atls.robots import Limits
@@ -60,7 +59,7 @@ _SIGNALS = ("t", "r", "rdot", "x", "xdot", "xddot", "u_min", "u_max", "v_min", "
 """The log signals the kernel writes, in the order of its column table."""
 
 
-class CycleFallbackWarning(CoreFallbackWarning):
+class CycleFallbackWarning(compiled.FallbackWarning):
     """The lean control cycle was expected but is not used; the (identical, slower) reference cycle runs."""
 
 
@@ -244,15 +243,9 @@ class _Check:
 
 def _load_kernel():
     """``(atls._ccycle or None, implementation name, problem)``: the kernel when it is usable."""
-    if os.environ.get("ATLS_PURE_PYTHON"):
-        return None, "Python", None
-    try:
-        from atls import _ccycle
-    except ImportError as e:
-        return None, "Python", f"atls._ccycle does not import ({e})"
-    if getattr(_ccycle, "CYCLE_VERSION", None) != CYCLE_VERSION:
-        return None, "Python", (f"atls._ccycle is a stale build (CYCLE_VERSION "
-                                f"{getattr(_ccycle, 'CYCLE_VERSION', None)}, atls.cycle {CYCLE_VERSION})")
+    _ccycle, problem = compiled.load("_ccycle", "CYCLE_VERSION", CYCLE_VERSION)
+    if _ccycle is None:
+        return None, "Python", problem
     layout = (PathSample._fields[:7] == ("x", "xdot", "xddot", "r", "rdot", "bounds", "infeasible")
               and Bounds._fields == ("u_min", "u_max", "v_min", "v_max") and set(_SIGNALS) == set(SCALARS + VECTORS)
               and CTTerms._fields == ("g", "qdot_d", "b1", "b2"))
@@ -270,6 +263,4 @@ def _load_kernel():
 
 _ccycle, IMPLEMENTATION, C_CYCLE_PROBLEM = _load_kernel()
 if C_CYCLE_PROBLEM is not None:
-    warnings.warn(f"{C_CYCLE_PROBLEM}; runs use the reference control cycle (same results, slower). "
-                  "Rebuild with `pip install -e .`, or set ATLS_PURE_PYTHON=1 to choose it.",
-                  CycleFallbackWarning, stacklevel=2)
+    compiled.warn_fallback(C_CYCLE_PROBLEM, "runs use the reference control cycle", CycleFallbackWarning)

@@ -101,11 +101,9 @@ from __future__ import annotations
 
 import math
 import numbers
-import os
-import warnings
 from typing import NamedTuple
 
-from atls import pathfilter
+from atls import compiled, pathfilter
 from atls.pathfilter import (
     ACCEL_CAP, ACCEL_LIMIT, FAR, STATE_LIMIT, T_MAX, T_MIN, U_TINY, V_LIMIT, VEL_RTOL, ZERO_MARGIN, BoundConditioner,
     CompensatedState, PathState, ReferenceHold, far_input, keep_velocity, midpoint_input, widen_to_zero,
@@ -290,7 +288,7 @@ class PyCore:
         return Sample(x, xdot, u, infeasible)
 
 
-class CoreFallbackWarning(RuntimeWarning):
+class CoreFallbackWarning(compiled.FallbackWarning):
     """The C core was expected but is not used; the (identical, slower) Python core runs."""
 
 
@@ -334,15 +332,9 @@ _C_CONSTANTS = ("ACCEL_CAP", "ACCEL_LIMIT", "U_TINY", "ZERO_MARGIN", "V_LIMIT", 
 
 def _load_core():
     """``(core class, implementation name, problem)``: the C core when it is usable."""
-    if os.environ.get("ATLS_PURE_PYTHON"):
-        return PyCore, "Python", None
-    try:
-        from atls import _cfilter
-    except ImportError as e:
-        return PyCore, "Python", f"atls._cfilter does not import ({e})"
-    if getattr(_cfilter, "CORE_VERSION", None) != CORE_VERSION:
-        return PyCore, "Python", (f"atls._cfilter is a stale build (CORE_VERSION "
-                                  f"{getattr(_cfilter, 'CORE_VERSION', None)}, atls.filter {CORE_VERSION})")
+    _cfilter, problem = compiled.load("_cfilter", "CORE_VERSION", CORE_VERSION)
+    if _cfilter is None:
+        return PyCore, "Python", problem
     ours = {k: getattr(pathfilter, k) for k in _C_CONSTANTS}
     if getattr(_cfilter, "CONSTANTS", None) != ours:
         return PyCore, "Python", f"atls._cfilter has other constants ({getattr(_cfilter, 'CONSTANTS', None)})"
@@ -354,9 +346,7 @@ def _load_core():
 
 _Core, IMPLEMENTATION, C_CORE_PROBLEM = _load_core()
 if C_CORE_PROBLEM is not None:
-    warnings.warn(f"{C_CORE_PROBLEM}; the ATLS filter uses its pure-Python core (same results, slower). "
-                  "Rebuild with `pip install -e .`, or set ATLS_PURE_PYTHON=1 to choose the Python core.",
-                  CoreFallbackWarning, stacklevel=2)
+    compiled.warn_fallback(C_CORE_PROBLEM, "the ATLS filter uses its pure-Python core", CoreFallbackWarning)
 
 
 def _real(name: str, value, limit: float = _INF) -> float:

@@ -30,13 +30,12 @@ from __future__ import annotations
 
 import glob
 import os
-import warnings
 from typing import Callable
 
 import mujoco
 import numpy as np
 
-from atls.filter import CoreFallbackWarning
+from atls import compiled
 from atls.robots import Robot
 
 __all__ = ["Plant", "actuator_map", "CLIP_TOL", "IMPLEMENTATION", "C_LOOP_PROBLEM", "LOOP_VERSION",
@@ -49,7 +48,7 @@ LOOP_VERSION = 1
 """The version of the compiled loop's interface; ``atls/_cplant.c`` carries the same number."""
 
 
-class PlantFallbackWarning(CoreFallbackWarning):
+class PlantFallbackWarning(compiled.FallbackWarning):
     """The compiled substep loop was expected but is not used; the (identical, slower) Python loop runs."""
 
 
@@ -75,15 +74,9 @@ def _steps_like_mujoco(cplant) -> bool:
 
 def _load_loop():
     """``(atls._cplant or None, implementation name, problem)``: the compiled loop when it is usable."""
-    if os.environ.get("ATLS_PURE_PYTHON"):
-        return None, "Python", None
-    try:
-        from atls import _cplant
-    except ImportError as e:
-        return None, "Python", f"atls._cplant does not import ({e})"
-    if getattr(_cplant, "LOOP_VERSION", None) != LOOP_VERSION:
-        return None, "Python", (f"atls._cplant is a stale build (LOOP_VERSION {getattr(_cplant, 'LOOP_VERSION', None)}"
-                                f", atls.plant {LOOP_VERSION})")
+    _cplant, problem = compiled.load("_cplant", "LOOP_VERSION", LOOP_VERSION)
+    if _cplant is None:
+        return None, "Python", problem
     if not (hasattr(mujoco.MjModel, "_address") and hasattr(mujoco.MjData, "_address")):
         return None, "Python", "this mujoco gives no MjModel._address / MjData._address"
     libs = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco*")))
@@ -103,9 +96,7 @@ def _load_loop():
 
 _cplant, IMPLEMENTATION, C_LOOP_PROBLEM = _load_loop()
 if C_LOOP_PROBLEM is not None:
-    warnings.warn(f"{C_LOOP_PROBLEM}; the plant uses its Python substep loop (same results, slower). "
-                  "Rebuild with `pip install -e .`, or set ATLS_PURE_PYTHON=1 to choose the Python loop.",
-                  PlantFallbackWarning, stacklevel=2)
+    compiled.warn_fallback(C_LOOP_PROBLEM, "the plant uses its Python substep loop", PlantFallbackWarning)
 
 
 def actuator_map(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
