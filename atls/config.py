@@ -34,7 +34,7 @@ from atls.errors import ConfigError
 from atls.noise import NoiseSpec
 
 __all__ = ["ConfigError", "Experiment", "RunSpec", "KindSpec", "UrdfOptions", "load_experiment", "parse_experiment",
-           "resolve_config", "check_name", "noise_spec", "INTEGRATORS", "MAX_SAMPLES", "NAME_PATTERN"]
+           "resolve_config", "check_name", "noise_spec", "read_toml", "INTEGRATORS", "MAX_SAMPLES", "NAME_PATTERN"]
 
 INTEGRATORS = ("RK4", "EULER", "IMPLICIT", "IMPLICITFAST")
 MAX_SAMPLES = 10_000_000
@@ -467,10 +467,14 @@ def load_experiment(ref: str | Path) -> Experiment:
     if not file.is_file():
         raise ConfigError(file, "", "no such config file, nor a built-in experiment (built-in: "
                           + ", ".join(data.experiment_names()) + ")")
+    return parse_experiment(file, read_toml(file))
+
+
+def read_toml(file: Path) -> dict[str, Any]:
+    """The TOML document of ``file``; a ConfigError naming the file for text that is not TOML or UTF-8."""
     try:
-        doc = tomllib.loads(file.read_text(encoding="utf-8"))
+        return tomllib.loads(file.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(file, "", f"not valid TOML: {exc}") from None
     except UnicodeDecodeError as exc:
         raise ConfigError(file, "", f"not UTF-8 text: {exc}") from None
-    return parse_experiment(file, doc)

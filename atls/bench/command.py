@@ -11,6 +11,7 @@ __all__ = ["configure_parser", "command"]
 
 def configure_parser(p: argparse.ArgumentParser) -> None:
     from atls.bench.suite import DEFAULT_SUITE
+    from atls.sweep.command import backend_options
 
     p.description = (
         "Run a benchmark suite: every experiment x scaler (x noise seeds) through the sweep machinery, then "
@@ -27,14 +28,7 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scalers", default=None, metavar="a,b,...",
                    help="comma-separated scalers to run instead of the suite's: built-in names, plugin names or "
                    "module:attribute references (default: the suite's scalers)")
-    p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="worker processes (local backend; default: all cores) or Ray tasks in flight (ray "
-                   "backend; default: the cluster's CPUs)")
-    p.add_argument("--backend", choices=("local", "ray"), default="local",
-                   help="local: a process pool on this machine; ray: Ray tasks (pip install 'atls[ray]') "
-                   "(default: local)")
-    p.add_argument("--address", default=None, metavar="ADDR",
-                   help="the Ray cluster to run on, host:port (ray backend; default: a local Ray instance)")
+    backend_options(p)
     p.add_argument("--out", default="runs", metavar="DIR",
                    help="output folder (default: runs); the bench writes DIR/<suite>/")
     g = p.add_mutually_exclusive_group()

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from atls import data
-from atls.config import Experiment, check_name, load_experiment
+from atls.config import Experiment, check_name, load_experiment, read_toml
 from atls.errors import ConfigError
 
 __all__ = ["Suite", "load_suite", "parse_suite", "is_suite_file", "DEFAULT_SUITE", "SUITE_KEYS"]
@@ -191,10 +191,4 @@ def load_suite(ref: "str | Path | Mapping[str, Any] | Suite" = DEFAULT_SUITE) ->
     if isinstance(ref, Mapping):
         return parse_suite(Path("<dict>"), dict(ref))
     file = _suite_file(ref)
-    try:
-        doc = tomllib.loads(file.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(file, "", f"not valid TOML: {exc}") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(file, "", f"not UTF-8 text: {exc}") from None
-    return parse_suite(file, doc)
+    return parse_suite(file, read_toml(file))

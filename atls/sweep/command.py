@@ -6,7 +6,19 @@ import argparse
 
 from atls.errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_RUNS_FAILED, UsageError
 
-__all__ = ["configure_parser", "command"]
+__all__ = ["configure_parser", "backend_options", "command"]
+
+
+def backend_options(p: argparse.ArgumentParser) -> None:
+    """``--workers``, ``--backend`` and ``--address``: where the runs go (``atls sweep`` and ``atls bench``)."""
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="worker processes (local backend; default: all cores) or Ray tasks in flight (ray "
+                   "backend; default: the cluster's CPUs)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local: a process pool on this machine; ray: Ray tasks (pip install 'atls[ray]') "
+                   "(default: local)")
+    p.add_argument("--address", default=None, metavar="ADDR",
+                   help="the Ray cluster to run on, host:port (ray backend; default: a local Ray instance)")
 
 
 def configure_parser(p: argparse.ArgumentParser) -> None:
@@ -16,14 +28,7 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
                      f"written), {EXIT_INTERRUPTED} when interrupted (the table keeps what is done).")
     p.add_argument("config", metavar="CONFIG", help="experiment TOML file (or a built-in experiment's name) "
                    "with a [sweep] section")
-    p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="worker processes (local backend; default: all cores) or Ray tasks in flight (ray "
-                   "backend; default: the cluster's CPUs)")
-    p.add_argument("--backend", choices=("local", "ray"), default="local",
-                   help="local: a process pool on this machine; ray: Ray tasks (pip install 'atls[ray]') "
-                   "(default: local)")
-    p.add_argument("--address", default=None, metavar="ADDR",
-                   help="the Ray cluster to run on, host:port (default: a local Ray instance)")
+    backend_options(p)
     p.add_argument("--out", default="runs", metavar="DIR",
                    help="output folder (default: runs); the sweep writes DIR/<experiment>/")
     g = p.add_mutually_exclusive_group()
