@@ -106,7 +106,8 @@ from typing import NamedTuple
 from atls import compiled, pathfilter
 from atls.pathfilter import (
     ACCEL_CAP, ACCEL_LIMIT, FAR, STATE_LIMIT, T_MAX, T_MIN, U_TINY, V_LIMIT, VEL_RTOL, ZERO_MARGIN, BoundConditioner,
-    CompensatedState, PathState, ReferenceHold, far_input, keep_velocity, midpoint_input, widen_to_zero,
+    CompensatedState, PathState, ReferenceHold, StateReadout, far_input, keep_velocity, midpoint_input,
+    widen_to_zero,
 )
 
 __all__ = ["ATLSFilter", "Bounds", "Sample", "ACCEL_CAP", "ACCEL_LIMIT", "ZERO_MARGIN", "U_TINY", "V_LIMIT",
@@ -206,7 +207,7 @@ def _arg(v) -> float:
     raise TypeError(f"must be real number, not {t.__name__}")
 
 
-class PyCore:
+class PyCore(StateReadout):
     """The filter's state and step in pure Python (the reference implementation).
 
     :mod:`atls._cfilter` holds the same arithmetic in C, operation for operation
@@ -228,18 +229,6 @@ class PyCore:
         self.state.reset(_arg(x0), _arg(xdot0))
         self.ref.reset()
         self.bounds.reset()
-
-    @property
-    def x(self) -> float:
-        return self.state.x
-
-    @property
-    def xdot(self) -> float:
-        return self.state.xdot
-
-    @property
-    def compensated(self) -> bool:
-        return self.state.compensated
 
     def step(self, r: float, rdot: float, bounds: Bounds, /) -> Sample:
         # every argument converted before anything changes: a step that raises changes nothing

@@ -46,7 +46,7 @@ from fractions import Fraction
 __all__ = [
     "ACCEL_CAP", "ACCEL_LIMIT", "U_TINY", "ZERO_MARGIN", "V_LIMIT", "STATE_LIMIT", "T_MIN", "T_MAX", "VEL_RTOL",
     "FAR", "clip", "two_sum", "accel_bound", "accel_range", "zero_margin", "widen_to_zero", "midpoint_input",
-    "keep_velocity", "far_input", "BoundConditioner", "ReferenceHold", "PathState", "CompensatedState",
+    "keep_velocity", "far_input", "BoundConditioner", "ReferenceHold", "PathState", "CompensatedState", "StateReadout",
     "rest_to_rest_min_steps",
 ]
 
@@ -342,6 +342,25 @@ class CompensatedState(PathState):
         self.x, self.x_lo = two_sum(x, self.x_lo + (e + T * self.xdot_lo))
         v, e = two_sum(self.xdot, T * u)
         self.xdot, self.xdot_lo = two_sum(v, self.xdot_lo + e)
+
+
+class StateReadout:
+    """``x``, ``xdot`` and ``compensated`` of a path filter, read from its ``state`` (a
+    :class:`PathState` or :class:`CompensatedState`): what every filter built on the state shows."""
+
+    __slots__ = ()
+
+    @property
+    def x(self) -> float:
+        return self.state.x
+
+    @property
+    def xdot(self) -> float:
+        return self.state.xdot
+
+    @property
+    def compensated(self) -> bool:
+        return self.state.compensated
 
 
 def _reach(N: int, a: Fraction, b: Fraction, V: Fraction | None) -> Fraction:

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from atls.bounds import KBE
-from atls.pathfilter import BoundConditioner, PathState, midpoint_input
+from atls.pathfilter import BoundConditioner, PathState, StateReadout, midpoint_input
 from atls.scalers import TORQUE_MARGIN, PathSample, ScalerContext, register
 from atls.timelaws import TimeLawInverse
 
@@ -43,7 +43,7 @@ __all__ = ["DahlNielsenScaler"]
 
 
 @register("dahl_nielsen", options=(TORQUE_MARGIN,))
-class DahlNielsenScaler:
+class DahlNielsenScaler(StateReadout):
     """The velocity planned for the current path position, with the path acceleration clipped to the KBE's bounds.
 
     ``torque_margin`` as for ``atls``.
@@ -61,14 +61,6 @@ class DahlNielsenScaler:
         self.state = PathState()
         self.x0 = context.path.x_start
         self.reset()
-
-    @property
-    def x(self) -> float:
-        return self.state.x
-
-    @property
-    def xdot(self) -> float:
-        return self.state.xdot
 
     def reset(self) -> None:
         self.state.reset(float(self.x0), 0.0)

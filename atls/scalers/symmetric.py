@@ -46,8 +46,8 @@ from typing import Any
 
 from atls.filter import FAR, Bounds, Sample
 from atls.pathfilter import (
-    BoundConditioner, CompensatedState, PathState, ReferenceHold, clip, far_input, keep_velocity, midpoint_input,
-    zero_margin,
+    BoundConditioner, CompensatedState, PathState, ReferenceHold, StateReadout, clip, far_input, keep_velocity,
+    midpoint_input, zero_margin,
 )
 from atls.scalers.atls_filter import ATLSScaler
 from atls.scalers import COMPENSATED, TORQUE_MARGIN, ScalerContext, register
@@ -96,7 +96,7 @@ def symmetric_law(y: float, ydot: float, rdot: float, U: float, v_min: float, v_
     return -U * (1.0 if sigma > 1.0 else (-1.0 if sigma < -1.0 else sigma))  # (18)
 
 
-class SymmetricFilter:
+class SymmetricFilter(StateReadout):
     """The symmetric filter as a tracker of ``(r, rdot)``: state ``(x, xdot)``, one ``step`` per sample.
 
     Only the law and the range it is given differ from :class:`atls.filter.PyCore`
@@ -116,14 +116,6 @@ class SymmetricFilter:
         self.state.reset(float(x0), float(xdot0))
         self.ref.reset()
         self.held.reset()
-
-    @property
-    def x(self) -> float:
-        return self.state.x
-
-    @property
-    def xdot(self) -> float:
-        return self.state.xdot
 
     def step(self, r: float, rdot: float, bounds: Bounds, /) -> Sample:
         T = self.T
