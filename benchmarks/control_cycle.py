@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import gc
-import os
 import statistics
 import time
 
@@ -37,6 +36,8 @@ from atls.noise import NoiseSpec, Sensor
 from atls.plant import Plant
 from atls.prepare import prepare
 from atls.robots import InverseDynamics
+
+from machine import load_average  # benchmarks/machine.py, beside this script
 
 EXPERIMENTS = ["paper_cartesian", "planar_2r_spline", "ur5_ellipse", "panda_spline"]
 BLOCK = 1000
@@ -124,9 +125,8 @@ def main() -> None:
     args = ap.parse_args()
     from atls.filter import IMPLEMENTATION
 
-    la = os.getloadavg()
     print(f"control cycle without physics, scaler {args.scaler}, filter core {IMPLEMENTATION}, lean cycle "
-          f"{cycle.IMPLEMENTATION}, {args.cycles} cycles each; load average {la[0]:.2f} {la[1]:.2f} {la[2]:.2f}")
+          f"{cycle.IMPLEMENTATION}, {args.cycles} cycles each; {load_average()}")
     print(f"{'experiment':<20}{'joints':>7}{'ref median us':>15}{'ref p90':>9}{'lean median us':>16}{'lean p90':>10}"
           f"{'lean/ref':>10}{'lean of 1 ms':>14}")
     for name in EXPERIMENTS:
@@ -137,8 +137,7 @@ def main() -> None:
             lmed, lp90 = _stats(t_lean)
             line += f"{lmed:>16.2f}{lp90:>10.2f}{lmed / med:>10.2f}{lmed / 1e3:>14.1%}"
         print(line)
-    la = os.getloadavg()
-    print(f"after: load average {la[0]:.2f} {la[1]:.2f} {la[2]:.2f}")
+    print(f"after: {load_average()}")
 
 
 if __name__ == "__main__":

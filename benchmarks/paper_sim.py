@@ -18,7 +18,6 @@ load average before and after.  Target: ratio full / bare loop <= 1.3.
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import time
 
@@ -29,6 +28,8 @@ from atls import run as runs
 from atls.config import load_experiment
 from atls.plant import Plant
 from atls.prepare import prepare
+
+from machine import load_average  # benchmarks/machine.py, beside this script
 
 
 def bare_loop(model: mujoco.MjModel, steps: int) -> float:
@@ -56,11 +57,6 @@ def bare_compiled(robot, n_samples: int, substeps: int) -> float:
     return time.perf_counter() - t0
 
 
-def load() -> str:
-    la = os.getloadavg()
-    return f"load average {la[0]:.2f} {la[1]:.2f} {la[2]:.2f} ({os.cpu_count()} CPUs)"
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default="paper_cartesian", help="experiment file or built-in name")
@@ -83,7 +79,7 @@ def main() -> None:
     if compiled:
         cases["full, compiled loop + reference cycle"] = lambda: runs.run(s, spec, control_cycle="Python").wall_s
         cases["bare compiled"] = lambda: bare_compiled(s.robot, s.n_samples, s.substeps)
-    print(f"before: {load()}")
+    print(f"before: {load_average(cpus=True)}")
     times: dict[str, list[float]] = {k: [] for k in cases}
     for _ in range(args.repeat):
         for k, f in cases.items():
@@ -112,7 +108,7 @@ def main() -> None:
     print(f"  same-run ratio full / before: median {statistics.median(paired):6.3f} "
           f"(each repetition: {' '.join(f'{x:.2f}' for x in paired)})")
     print(f"  control cycle overhead: {(f - lp) / s.n_samples * 1e6:6.2f} us per {e.sample_time * 1e3:g} ms sample")
-    print(f"after: {load()}")
+    print(f"after: {load_average(cpus=True)}")
 
 
 if __name__ == "__main__":

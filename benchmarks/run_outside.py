@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import resource
 import statistics
 import subprocess
@@ -29,6 +28,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from machine import load_average  # benchmarks/machine.py, beside this script
 
 BARE = """
 import sys, time
@@ -55,11 +56,6 @@ def timed(cmd: list[str], cwd: Path) -> tuple[float, float, str]:
     return wall, cpu, out
 
 
-def load() -> str:
-    la = os.getloadavg()
-    return f"load average {la[0]:.2f} {la[1]:.2f} {la[2]:.2f} ({os.cpu_count()} CPUs)"
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default="paper_cartesian", help="experiment file or built-in name")
@@ -79,7 +75,7 @@ def main() -> None:
     cases = {"atls run": atls_cmd + ["--no-figures", "--no-recording"]}
     if args.outputs:
         cases["atls run, figures and recording"] = atls_cmd
-    print(f"before: {load()}")
+    print(f"before: {load_average(cpus=True)}")
     res: dict[str, list[tuple[float, float, float]]] = {k: [] for k in [*cases, "bare"]}
     with tempfile.TemporaryDirectory() as tmp:
         mjb = Path(tmp) / "model.mjb"
@@ -105,7 +101,7 @@ def main() -> None:
               f"each repetition {' '.join(f'{x:.2f}' for x in paired)}")
         print(f"  ratio of its runs to the bare loop (in-process): {r / bl:6.3f};  fixed cost per process "
               f"{w - r:.3f} s against the bare process's {bw - bl:.3f} s")
-    print(f"after: {load()}")
+    print(f"after: {load_average(cpus=True)}")
 
 
 if __name__ == "__main__":

@@ -38,6 +38,8 @@ from atls.data import experiment_file
 from atls.sweep.backend import default_workers
 from atls.sweep.raycluster import ray_session
 
+from machine import load_average  # benchmarks/machine.py, beside this script
+
 SWEEP = """
 [sweep]
 run = "filter_noise"
@@ -45,11 +47,6 @@ seeds = {seeds}
 noise_scale = [1.0, 2.0]
 scaler = ["none", "atls"]
 """
-
-
-def load() -> str:
-    la = os.getloadavg()
-    return f"load average {la[0]:.2f} {la[1]:.2f} {la[2]:.2f}"
 
 
 def make_sweep(tmp: Path, seeds: int, duration: float) -> sw.Sweep:
@@ -96,7 +93,7 @@ def measure_builds(tmp: Path, seeds: int, workers: int) -> None:
     job = sw.Job(s.experiment, s.base, s.base_noise, s.options, s.config_hash)
     points = list(s.points)
     print(f"builds: the paper sweep's first {seeds} seeds ({len(points)} runs of 0.05 s) on {workers} fresh worker "
-          f"processes; before: {load()}")
+          f"processes; before: {load_average()}")
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
         done = list(pool.map(_worker_builds, [job] * workers, [points[i::workers] for i in range(workers)]))
     runs: dict[str, int] = {}
@@ -113,7 +110,7 @@ def measure_builds(tmp: Path, seeds: int, workers: int) -> None:
         print(f"  {name:<16}{runs[name]:>6}{len(variants[name]):>10}{len(times):>8}{workers * len(variants[name]):>9}"
               f"{sum(times):>8.2f}{med:>10.3f}{med * runs[name]:>20.2f}")
     print("  (the first build of toppra in a worker includes importing toppra)")
-    print(f"  workers' wall time: {' '.join(f'{w:.1f} s' for _, w in done)};  after: {load()}")
+    print(f"  workers' wall time: {' '.join(f'{w:.1f} s' for _, w in done)};  after: {load_average()}")
 
 
 def measure(s: sw.Sweep, out: Path, backend: str, workers: int) -> tuple[float, int, float]:
@@ -154,7 +151,7 @@ def main() -> None:
         s = make_sweep(tmp, args.seeds, args.duration)
         print(f"sweep: {len(s.points)} runs of {args.duration:g} s simulated (paper experiment; none, atls; "
               f"noise x1, x2; {args.seeds} seeds); {os.cpu_count()} CPUs, {default_workers()} usable")
-        print(f"before: {load()}")
+        print(f"before: {load_average()}")
         rates: dict[tuple[str, int], float] = {}
         # interleaved (local 1, ray 1, local N, ray N), so that the pairs compared run close in time;
         # with --repeat, the best of the repeats counts (other processes only ever slow a run down)
@@ -166,7 +163,7 @@ def main() -> None:
                     rates[(b, w)] = max(rates.get((b, w), 0.0), rate)
                     extra = f" (Ray start {start:.1f} s, not included)" if b == "ray" else ""
                     print(f"  {b:5s} {w:2d} worker{'s' if w > 1 else ' '}: {runs} runs in {wall:6.1f} s = "
-                          f"{rate:6.1f} runs/min{extra}   [{load()}]", flush=True)
+                          f"{rate:6.1f} runs/min{extra}   [{load_average()}]", flush=True)
         print("results" + (f" (best of {args.repeat})" if args.repeat > 1 else "") + ":")
         for b in backends:
             if n > 1:
@@ -178,7 +175,7 @@ def main() -> None:
                 r = rates[("ray", w)] / rates[("local", w)]
                 print(f"  ray / local throughput with {w} worker{'s' if w > 1 else ''}: {r:.3f}  "
                       f"(target >= 0.85, within 15 %)")
-        print(f"after: {load()}")
+        print(f"after: {load_average()}")
 
 
 if __name__ == "__main__":

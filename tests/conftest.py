@@ -1,6 +1,31 @@
-"""Shared test data."""
+"""Shared test data and helpers."""
 
 from __future__ import annotations
+
+import contextlib
+import os
+import sys
+from pathlib import Path
+from typing import Iterator
+
+
+@contextlib.contextmanager
+def on_import_path(root: Path, module_prefix: str) -> Iterator[Path]:
+    """``root`` on sys.path and PYTHONPATH (spawned workers import from it too) while the block runs;
+    afterwards both are restored and the modules named ``module_prefix*`` are forgotten."""
+    sys.path.insert(0, str(root))
+    old = os.environ.get("PYTHONPATH")
+    os.environ["PYTHONPATH"] = str(root) + (os.pathsep + old if old else "")
+    try:
+        yield root
+    finally:
+        sys.path.remove(str(root))
+        if old is None:
+            os.environ.pop("PYTHONPATH", None)
+        else:
+            os.environ["PYTHONPATH"] = old
+        for mod in [m for m in sys.modules if m.startswith(module_prefix)]:
+            del sys.modules[mod]
 
 # A two-hinge arm with gravity, off-axis centres of mass and damping, written
 # inline so that the dynamics tests do not depend on a file in models/.

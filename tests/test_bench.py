@@ -9,12 +9,11 @@ raises, at 2 s of simulated time.  The ranking rule is checked on a hand-made ta
 from __future__ import annotations
 
 import json
-import os
 import statistics
-import sys
 from pathlib import Path
 
 import pytest
+from conftest import on_import_path
 
 from atls.bench import rules
 from atls.bench.leaderboard import ExperimentInfo, build_leaderboard
@@ -75,16 +74,8 @@ def plugin_path(tmp_path_factory):
     """The plugin module on sys.path and PYTHONPATH (the spawned workers import it too)."""
     root = tmp_path_factory.mktemp("plugin")
     (root / "bench_plugin.py").write_text(PLUGIN)
-    sys.path.insert(0, str(root))
-    old = os.environ.get("PYTHONPATH")
-    os.environ["PYTHONPATH"] = str(root) + (os.pathsep + old if old else "")
-    yield root
-    sys.path.remove(str(root))
-    if old is None:
-        os.environ.pop("PYTHONPATH", None)
-    else:
-        os.environ["PYTHONPATH"] = old
-    sys.modules.pop("bench_plugin", None)
+    with on_import_path(root, "bench_plugin"):
+        yield root
 
 
 @pytest.fixture(scope="module")

@@ -16,11 +16,11 @@ import shutil
 import socket
 import subprocess
 import sys
-import textwrap
 import time
 from pathlib import Path
 
 import pytest
+from conftest import on_import_path
 
 PLUGIN = '''
 """A plugin of one's own: a scaler, a path kind, a time-law kind."""
@@ -164,17 +164,8 @@ def plugin(tmp_path_factory) -> Path:
     info.mkdir()
     (info / "METADATA").write_text("Metadata-Version: 2.1\nName: atls-demo-plugin\nVersion: 0.1\n")
     (info / "entry_points.txt").write_text(ENTRY_POINTS)
-    sys.path.insert(0, str(root))
-    old = os.environ.get("PYTHONPATH")
-    os.environ["PYTHONPATH"] = str(root) + (os.pathsep + old if old else "")
-    yield root
-    sys.path.remove(str(root))
-    if old is None:
-        os.environ.pop("PYTHONPATH", None)
-    else:
-        os.environ["PYTHONPATH"] = old
-    for mod in [m for m in sys.modules if m.startswith("atls_demo_plugin")]:
-        del sys.modules[mod]
+    with on_import_path(root, "atls_demo_plugin"):
+        yield root
 
 
 def atls_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
