@@ -12,6 +12,7 @@ those of :mod:`atls.errors`.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import sys
 import threading
@@ -19,11 +20,11 @@ import warnings
 from pathlib import Path
 from typing import Sequence
 
-from atls import data
+from atls import data, interrupts
 from atls.errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_RUNS_FAILED, EXIT_STATUSES, AtlsError, ConfigError, UsageError
 from atls.tables import fmt, render
 
-__all__ = ["main", "format_run_table", "run_experiment"]
+__all__ = ["main", "entry", "format_run_table", "run_experiment"]
 
 
 EXCESS_LEGEND = ("tau excess: largest excess of the unsaturated torque command (8) over its bound (6); "
@@ -246,10 +247,6 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _terminate(signum, frame):
-    raise KeyboardInterrupt  # SIGTERM stops a command like Ctrl-C: nothing half-written is left
-
-
 _PYTHON_SHOWWARNING = warnings.showwarning
 
 
@@ -270,7 +267,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     args = _parser().parse_args(argv)
     in_main_thread = threading.current_thread() is threading.main_thread()
-    old = signal.signal(signal.SIGTERM, _terminate) if in_main_thread else None
+    interrupts.clear()
+    # SIGTERM stops a command like Ctrl-C; both are recorded (atls.interrupts), so that nothing
+    # half-written is published even where Python swallows the KeyboardInterrupt
+    signals = (signal.SIGINT, signal.SIGTERM) if in_main_thread else ()
+    old = {sig: signal.signal(sig, interrupts.handle) for sig in signals}
     try:
         return args.func(args)
     except AtlsError as exc:
@@ -286,9 +287,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_OK
     finally:
         warnings.showwarning = shown
-        if in_main_thread:
-            signal.signal(signal.SIGTERM, old)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+def entry() -> None:
+    """The ``atls`` command: :func:`main`, then the exit.  After an interrupt nothing is left to do
+    (the outputs are cleaned up), and the interpreter's shutdown could meet Rerun's native threads
+    still releasing a recording's data (a fatal error, seen as exit -6 or -2 instead of 130): the
+    process ends at once."""
+    code = main()
+    if code == EXIT_INTERRUPTED:
+        import os
+
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(Exception):
+                stream.flush()
+        os._exit(code)
+    sys.exit(code)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

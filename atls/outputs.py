@@ -21,6 +21,7 @@ import tempfile
 from pathlib import Path
 from typing import Any, Iterator, Sequence
 
+from atls import interrupts
 from atls.errors import OutputExists, UsageError, WriteError
 
 __all__ = ["atomic_path", "write_json", "OutputExists", "prepare_dir", "out_root", "staged", "clean_debris", "MARKER", "run_output_names",
@@ -146,6 +147,7 @@ def staged(folder: Path, names: Sequence[str], force: bool) -> Iterator[Path]:
             yield stage
         except WriteError as exc:  # name the file where it was to go, not its staging place
             raise WriteError(str(exc.file).replace(str(stage), str(folder)), exc.reason) from None
+        interrupts.check()  # an interrupt whose exception Python swallowed publishes nothing either
         _publish(stage, folder, names)
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
