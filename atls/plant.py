@@ -18,6 +18,15 @@ Two substep loops, with the same bits:
   clock-sensor test of the callback is not needed there.  No MuJoCo callback is
   installed; a run refuses to start while a control callback is.
 
+Where the model can produce no constraint row at any state (no possible contact,
+no joint or tendon limit, no equality, no friction loss, no flex:
+:func:`constraint_free`), both loops run with MuJoCo's constraint stage skipped
+(``mjDSBL_CONSTRAINT``, set for the run and restored after it): the stage would
+find nothing, the bits are the same (``tests/test_plant.py`` compares every
+logged value), and an RK4 step of the paper's robot costs about 9 % less.
+``Plant.skipped_stages`` says what was skipped (``summary.json``:
+``plant_skipped``).
+
 ``IMPLEMENTATION`` says which loop a run uses by default: ``"C"`` when
 ``atls._cplant`` imports, carries this module's ``LOOP_VERSION``, binds to the
 ``libmujoco`` the ``mujoco`` module has loaded (same ``mj_version()``) and steps
@@ -28,6 +37,7 @@ runs.  ``ATLS_PURE_PYTHON=1`` selects the Python loop without a warning.
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import os
 from typing import Callable
@@ -38,7 +48,7 @@ import numpy as np
 from atls import compiled
 from atls.robots import Robot
 
-__all__ = ["Plant", "actuator_map", "CLIP_TOL", "IMPLEMENTATION", "C_LOOP_PROBLEM", "LOOP_VERSION",
+__all__ = ["Plant", "actuator_map", "constraint_free", "CLIP_TOL", "IMPLEMENTATION", "C_LOOP_PROBLEM", "LOOP_VERSION",
            "PlantFallbackWarning"]
 
 CLIP_TOL = 1e-9
@@ -113,10 +123,47 @@ def actuator_map(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
     return joints, gears
 
 
-class Plant:
-    """MuJoCo model and data of one robot, with velocity saturation (7)."""
+_D = mujoco.mjtDisableBit
 
-    def __init__(self, robot: Robot, saturate_velocity: bool = True) -> None:
+
+def _may_collide(model: mujoco.MjModel) -> bool:
+    """Whether two geoms of different bodies have matching contact bits, or an explicit pair exists
+    (parent filtering and exclusions are ignored: a "may" that errs on the safe side)."""
+    if model.npair > 0:
+        return True
+    ct, ca, body = model.geom_contype, model.geom_conaffinity, model.geom_bodyid
+    match = ((ct[:, None] & ca[None, :]) | (ca[:, None] & ct[None, :])) != 0
+    return bool(np.any(match & (body[:, None] != body[None, :])))
+
+
+def constraint_free(model: mujoco.MjModel) -> bool:
+    """Whether MuJoCo's constraint stage can produce no constraint row for ``model`` at any state.
+
+    Rows come from contacts, joint and tendon limits, equalities, friction loss and flexes; a
+    source counts unless its disable flag is set.  With none, ``qacc`` is the unconstrained
+    ``qacc_smooth`` in every forward pass whether the stage runs or not."""
+    flags = int(model.opt.disableflags)
+
+    def on(bit) -> bool:
+        return not flags & int(bit)
+
+    if not on(_D.mjDSBL_CONSTRAINT):
+        return True
+    contact = on(_D.mjDSBL_CONTACT) and _may_collide(model)
+    limit = on(_D.mjDSBL_LIMIT) and bool(np.any(model.jnt_limited) or np.any(model.tendon_limited))
+    equality = on(_D.mjDSBL_EQUALITY) and model.neq > 0
+    friction = on(_D.mjDSBL_FRICTIONLOSS) and bool(np.any(model.dof_frictionloss != 0)
+                                                    or np.any(model.tendon_frictionloss != 0))
+    return not (contact or limit or equality or friction or model.nflex > 0)
+
+
+class Plant:
+    """MuJoCo model and data of one robot, with velocity saturation (7).
+
+    ``lean_stages`` (default on) skips MuJoCo's constraint stage during a run where
+    :func:`constraint_free` proves it idle; ``skipped_stages`` names what a run skips."""
+
+    def __init__(self, robot: Robot, saturate_velocity: bool = True, lean_stages: bool = True) -> None:
         self.model = robot.mj_model
         self.data = mujoco.MjData(self.model)
         self.qdot_min = robot.limits.qdot_min.tolist()
@@ -125,6 +172,22 @@ class Plant:
         self.h = float(self.model.opt.timestep)
         self.actuator_joint, self.actuator_gear = actuator_map(self.model)
         self.clip_max = 0.0
+        idle = lean_stages and int(self.model.opt.disableflags) & int(_D.mjDSBL_CONSTRAINT) == 0 \
+            and constraint_free(self.model)
+        self.skipped_stages: tuple[str, ...] = ("constraint",) if idle else ()
+
+    @contextlib.contextmanager
+    def pipeline(self):
+        """A context in which the model steps as in a run: the idle stages skipped (the model's own
+        flags restored on exit; the benchmarks time bare MuJoCo stepping in it too)."""
+        opt = self.model.opt
+        saved = opt.disableflags
+        if self.skipped_stages:
+            opt.disableflags = saved | int(_D.mjDSBL_CONSTRAINT)
+        try:
+            yield
+        finally:
+            opt.disableflags = saved
 
     def reset(self, q0: np.ndarray, qdot0: np.ndarray | None = None) -> None:
         mujoco.mj_resetData(self.model, self.data)
@@ -145,6 +208,10 @@ class Plant:
         bound: a velocity riding its bound to rounding is clipped but not
         counted); ``clip_max`` the largest amount clipped.
         """
+        with self.pipeline():
+            self._substeps(callback, n_samples, substeps, clipped)
+
+    def _substeps(self, callback, n_samples: int, substeps: int, clipped: np.ndarray) -> None:
         m, d = self.model, self.data
         qvel = d.qvel
         lo, hi = self.qdot_min, self.qdot_max
@@ -200,6 +267,7 @@ class Plant:
         stepper = _cplant.Stepper(self.model, self.data, self.data.qvel, self.qdot_min, self.qdot_max,
                                   self._tolerances(), self.saturate_velocity)
         try:
-            stepper.run(control, n_samples, substeps, clipped)
+            with self.pipeline():
+                stepper.run(control, n_samples, substeps, clipped)
         finally:
             self.clip_max = stepper.worst

@@ -59,6 +59,8 @@ class RunResult:
     """The substep loop that ran: ``"C"`` (atls/_cplant.c) or ``"Python"`` (the reference)."""
     control_cycle: str = "Python"
     """The control cycle that ran: ``"C"`` (the lean cycle, atls/_ccycle.c) or ``"Python"`` (the reference)."""
+    plant_skipped: tuple[str, ...] = ()
+    """MuJoCo pipeline stages the plant skipped as idle for this model (:attr:`atls.plant.Plant.skipped_stages`)."""
 
 
 def choose(plant_loop: str | None = None, control_cycle: str | None = None) -> tuple[str, str]:
@@ -81,11 +83,12 @@ def choose(plant_loop: str | None = None, control_cycle: str | None = None) -> t
 
 def run(prepared: Prepared, spec: RunSpec | str, *,
         wrap: Callable[[scalers.Scaler], scalers.Scaler] | None = None,
-        plant_loop: str | None = None, control_cycle: str | None = None) -> RunResult:
+        plant_loop: str | None = None, control_cycle: str | None = None, lean_stages: bool = True) -> RunResult:
     """Simulate one run (``spec`` or the name of one of the experiment's runs).  ``wrap``, when
     given, wraps the scaler for this run (``atls compare`` times each ``sample`` call this way).
     ``plant_loop`` and ``control_cycle`` choose the implementations (:func:`choose`; by default
-    the compiled ones where built: the results are the same)."""
+    the compiled ones where built: the results are the same); ``lean_stages=False`` runs MuJoCo's
+    whole pipeline, also the stages the plant would skip as idle (the same results, slower)."""
     loop, cycle = choose(plant_loop, control_cycle)
     e = prepared.experiment
     if isinstance(spec, str):
@@ -95,7 +98,7 @@ def run(prepared: Prepared, spec: RunSpec | str, *,
     scaler = wrap(built.scaler) if wrap is not None else built.scaler
     controller = ComputedTorque(built.dynamics, robot.limits, np.array(e.kp), np.array(e.kv),
                                 saturate=e.torque_saturation)
-    plant = Plant(robot, saturate_velocity=e.velocity_saturation)
+    plant = Plant(robot, saturate_velocity=e.velocity_saturation, lean_stages=lean_stages)
     n_samples = prepared.n_samples
     log = Log(n_samples, robot.n, e.sample_time, plant.h)
     sensor = Sensor(robot.n, n_samples, spec.noise)
@@ -113,7 +116,7 @@ def run(prepared: Prepared, spec: RunSpec | str, *,
                               velocity_clip_max=plant.clip_max)
     sim_time = n_samples * e.sample_time
     return RunResult(spec, log, metrics, wall, sim_time / wall if wall > 0 else math.inf,
-                     plant_loop=loop, control_cycle=cycle)
+                     plant_loop=loop, control_cycle=cycle, plant_skipped=plant.skipped_stages)
 
 
 def _simulate(plant: Plant, loop: str, cycle: str, parts: tuple, substeps: int, T: float, clock_adr: int) -> None:

@@ -26,7 +26,8 @@ def summary_row(result, extra: Mapping[str, Any] | None = None) -> dict[str, Any
     row = _spec_fields(result.spec)
     row.update({k: metrics[k] for k in SUMMARY_FIELDS})
     row.update(wall_s=result.wall_s, realtime_factor=result.realtime_factor, filter_core=result.filter_core,
-               plant_loop=result.plant_loop, control_cycle=result.control_cycle)
+               plant_loop=result.plant_loop, control_cycle=result.control_cycle,
+               plant_skipped=list(result.plant_skipped))
     for k, v in metrics.items():
         row.setdefault(k, v)
     row.update(extra or {})

@@ -12,6 +12,11 @@ one ``mj_step(m, d, nstep=N)`` call, and the compiled loop with the saturation
 (7) and no controller); their ratios, the same-run ratio new / old, and the
 load average before and after.  Target: ratio full / bare loop <= 1.3.
 
+Where the plant skips MuJoCo's idle constraint stage (:func:`atls.plant.constraint_free`),
+the bare loops are timed twice: with the model's own pipeline, and in the plant's
+(``Plant.pipeline()``, the stage skipped as in the run).  The ratio against the
+latter is the one that counts: it compares the run with the same physics.
+
     python benchmarks/paper_sim.py [--repeat 5] [--run filter] [--config paper_cartesian]
 """
 
@@ -70,12 +75,22 @@ def main() -> None:
     steps = s.n_samples * s.substeps
     sim_time = s.n_samples * e.sample_time
     compiled = runs.PLANT_LOOP == "C"
+    plant = Plant(s.robot)
+
+    def in_pipeline(bare):
+        def timed() -> float:
+            with plant.pipeline():
+                return bare(s.robot.mj_model, steps)
+        return timed
+
     cases = {
         "full": lambda: runs.run(s, spec).wall_s,
         "full, Python loop + reference cycle (before)": lambda: runs.run(s, spec, plant_loop="Python").wall_s,
-        "loop": lambda: bare_loop(s.robot.mj_model, steps),
-        "batch": lambda: bare_batch(s.robot.mj_model, steps),
+        "loop": in_pipeline(bare_loop),
+        "batch": in_pipeline(bare_batch),
     }
+    if plant.skipped_stages:
+        cases["loop, all stages"] = lambda: bare_loop(s.robot.mj_model, steps)
     if compiled:
         cases["full, compiled loop + reference cycle"] = lambda: runs.run(s, spec, control_cycle="Python").wall_s
         cases["bare compiled"] = lambda: bare_compiled(s.robot, s.n_samples, s.substeps)
@@ -96,8 +111,14 @@ def main() -> None:
     for k in ("full, compiled loop + reference cycle", "full, Python loop + reference cycle (before)"):
         if k in med:
             print(f"  {k + ':':<52}{med[k]:8.3f} s   real-time factor {sim_time / med[k]:6.2f}")
-    print(f"  bare mj_step, Python loop of single steps:          {lp:8.3f} s   real-time factor {sim_time / lp:6.2f}")
-    print(f"  bare mj_step(m, d, nstep={steps}):                  {b:8.3f} s   real-time factor {sim_time / b:6.2f}")
+    skipped = ", ".join(plant.skipped_stages)
+    where = f" ({skipped} stage skipped as in the run)" if skipped else ""
+    print(f"  bare mj_step, Python loop of single steps{where}: {lp:8.3f} s   real-time factor {sim_time / lp:6.2f}")
+    print(f"  bare mj_step(m, d, nstep={steps}){where}: {b:8.3f} s   real-time factor {sim_time / b:6.2f}")
+    if "loop, all stages" in med:
+        a = med["loop, all stages"]
+        print(f"  bare mj_step, Python loop, every stage of the model's pipeline: {a:8.3f} s   "
+              f"(skipping {skipped}: {lp / a:5.3f} of it)")
     if "bare compiled" in med:
         print(f"  bare compiled loop with (7), no controller:         {med['bare compiled']:8.3f} s")
     print(f"  ratio full / bare loop:  {f / lp:6.3f}   (target <= 1.3)")
@@ -105,6 +126,8 @@ def main() -> None:
         if k in med:
             print(f"  ratio {k} / bare loop: {med[k] / lp:6.3f}")
     print(f"  ratio full / bare batch: {f / b:6.3f}")
+    if "loop, all stages" in med:
+        print(f"  ratio full / bare loop with every stage: {f / med['loop, all stages']:6.3f}")
     print(f"  same-run ratio full / before: median {statistics.median(paired):6.3f} "
           f"(each repetition: {' '.join(f'{x:.2f}' for x in paired)})")
     print(f"  control cycle overhead: {(f - lp) / s.n_samples * 1e6:6.2f} us per {e.sample_time * 1e3:g} ms sample")

@@ -12,10 +12,11 @@ import pytest
 
 from atls import scalers
 from atls.config import KindSpec, RunSpec, load_experiment
-from atls.plant import Plant, actuator_map
+from atls.plant import Plant, actuator_map, constraint_free
 from atls.robots import load_robot
 from atls.prepare import prepare
 from atls.run import run
+from atls.summary import summary_row
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -234,3 +235,91 @@ def test_callback_uninstalled_when_the_callback_raises_in_plant_run():
     with pytest.raises(Boom):
         plant.run(bad, 10, 10, np.zeros(10, dtype=np.int32))
     assert mujoco.get_mjcb_control() is None
+
+
+# MuJoCo's constraint stage, skipped where it is idle (atls.plant.constraint_free)
+
+_TWO_BODIES = """<mujoco><compiler autolimits="true"/><option timestep="1e-3">{flags}</option><worldbody>
+<body><joint name="a" type="slide" axis="1 0 0"{joint}/><geom name="g1" type="box" size=".1 .1 .1"{geom}/></body>
+<body pos="0 0 .15"><joint name="b" type="slide" axis="0 1 0"/><geom name="g2" type="sphere" size=".1"{geom}/></body>
+</worldbody>{extra}<actuator><motor joint="a"/><motor joint="b"/></actuator></mujoco>"""
+
+NO_CONTACT = '<flag contact="disable"/>'
+IDLE_CASES = {  # name: (format fields, constraint_free)
+    "contact possible": ({}, False),
+    "contact disabled": ({"flags": NO_CONTACT}, True),
+    "no contact bits": ({"geom": ' contype="0" conaffinity="0"'}, True),
+    "bits that never match": ({"geom": ' contype="1" conaffinity="0"'}, True),
+    "an explicit pair": ({"geom": ' contype="0" conaffinity="0"', "extra": '<contact><pair geom1="g1" geom2="g2"/></contact>'},
+                         False),
+    "a joint limit": ({"flags": NO_CONTACT, "joint": ' range="-.1 .1"'}, False),
+    "a joint limit, limits disabled": ({"flags": '<flag contact="disable" limit="disable"/>', "joint": ' range="-.1 .1"'},
+                                       True),
+    "friction loss": ({"flags": NO_CONTACT, "joint": ' frictionloss="0.5"'}, False),
+    "an equality": ({"flags": NO_CONTACT, "extra": '<equality><joint joint1="a" joint2="b"/></equality>'}, False),
+    "constraints disabled": ({"flags": '<flag constraint="disable"/>', "joint": ' range="-.1 .1"'}, True),
+}
+
+
+def _two_bodies(flags="", joint="", geom="", extra="") -> mujoco.MjModel:
+    return mujoco.MjModel.from_xml_string(_TWO_BODIES.format(flags=flags, joint=joint, geom=geom, extra=extra))
+
+
+@pytest.mark.parametrize("case", IDLE_CASES)
+def test_constraint_free_against_the_rows_mujoco_makes(case):
+    """The rule against MuJoCo itself, whole pipeline on: where it says idle, no state of 400 random
+    ones (positions, velocities, torques) makes a constraint row; where it says not, one does."""
+    fields, free = IDLE_CASES[case]
+    m = _two_bodies(**fields)
+    assert constraint_free(m) is free
+    d, rng = mujoco.MjData(m), np.random.default_rng(3)
+    rows = 0
+    for _ in range(400):
+        d.qpos[:], d.qvel[:], d.ctrl[:] = rng.uniform(-0.3, 0.3, 2), rng.normal(size=2), rng.normal(size=2)
+        mujoco.mj_step(m, d)
+        rows = max(rows, d.nefc)
+    assert (rows == 0) is free
+
+
+def test_the_paper_robot_skips_the_constraint_stage_and_arms_with_limits_do_not():
+    robot, plant = _plant()
+    assert plant.skipped_stages == ("constraint",)
+    assert Plant(robot, lean_stages=False).skipped_stages == ()
+    arm = prepare(load_experiment("planar_2r_too_fast"), build_scalers=False).robot
+    assert arm.mj_model.jnt_limited.any() and Plant(arm).skipped_stages == ()
+
+
+@pytest.mark.parametrize("loop", ["Python", None])
+def test_the_model_keeps_its_flags_after_a_run_and_after_an_error(loop):
+    robot, plant = _plant()
+    flags = int(robot.mj_model.opt.disableflags)
+    seen = []
+
+    def look(m, d):
+        seen.append(int(m.opt.disableflags))
+        if len(seen) == 3:
+            raise Boom("third sample")
+
+    with pytest.raises(Boom):
+        if loop == "Python":
+            plant.run(look, 5, 10, np.zeros(5, dtype=np.int32))
+        else:
+            plant.run_compiled(lambda: look(plant.model, plant.data), 5, 10, np.zeros(5, dtype=np.int32))
+    assert set(seen) == {flags | int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)}
+    assert int(robot.mj_model.opt.disableflags) == flags
+
+
+@pytest.mark.parametrize("loop", ["Python", None])
+def test_skipping_the_idle_stage_changes_no_bit(experiment, loop):
+    """Every run of the paper's experiment (noise included), 2 s: the log, the clip counts and the
+    metrics with the constraint stage skipped and with MuJoCo's whole pipeline, bit for bit."""
+    p = prepare(dataclasses.replace(experiment, duration=2.0))
+    for spec in p.experiment.runs:
+        lean = run(p, spec, plant_loop=loop)
+        whole = run(p, spec, plant_loop=loop, lean_stages=False)
+        assert (lean.plant_skipped, whole.plant_skipped) == (("constraint",), ())
+        assert lean.log.table.tobytes() == whole.log.table.tobytes()
+        assert lean.log.clipped_steps.tobytes() == whole.log.clipped_steps.tobytes()
+        assert np.array(list(lean.metrics.as_dict().values()), dtype=float).tobytes() == \
+            np.array(list(whole.metrics.as_dict().values()), dtype=float).tobytes()
+        assert summary_row(lean)["plant_skipped"] == ["constraint"] and summary_row(whole)["plant_skipped"] == []
