@@ -53,7 +53,13 @@ def compiled(robot, nsim: int, samples: int) -> float:
 
 
 def batched(robot, nsim: int, samples: int, nthread: int, saturate: bool = True) -> float:
-    """Seconds per physics step: ``nsim`` simulations in lockstep, (7) after every substep."""
+    """Seconds per physics step: ``nsim`` simulations in lockstep, (7) after every substep, in the
+    plant's pipeline (the stages it skips as idle skipped, as in ``compiled``)."""
+    with Plant(robot).pipeline():
+        return _lockstep(robot, nsim, samples, nthread, saturate)
+
+
+def _lockstep(robot, nsim: int, samples: int, nthread: int, saturate: bool) -> float:
     b = mujoco.batch.Batch(robot.mj_model, nsim=nsim, nthread=nthread)
     qvel = b.bind("qvel")
     b.ctrl = 3.0

@@ -129,6 +129,7 @@ def main() -> None:
           f"{cycle.IMPLEMENTATION}, {args.cycles} cycles each; {load_average()}")
     print(f"{'experiment':<20}{'joints':>7}{'ref median us':>15}{'ref p90':>9}{'lean median us':>16}{'lean p90':>10}"
           f"{'lean/ref':>10}{'lean of 1 ms':>14}")
+    time_cycles(EXPERIMENTS[0], 2 * BLOCK, args.scaler)  # warm-up, not timed: the first case ran 40 % slow
     for name in EXPERIMENTS:
         t_ref, t_lean, n = time_cycles(name, args.cycles, args.scaler)
         med, p90 = _stats(t_ref)

@@ -117,8 +117,9 @@ def main() -> None:
     print(f"  bare mj_step(m, d, nstep={steps}){where}: {b:8.3f} s   real-time factor {sim_time / b:6.2f}")
     if "loop, all stages" in med:
         a = med["loop, all stages"]
-        print(f"  bare mj_step, Python loop, every stage of the model's pipeline: {a:8.3f} s   "
-              f"(skipping {skipped}: {lp / a:5.3f} of it)")
+        pairs = [x / y for x, y in zip(times["loop"], times["loop, all stages"])]
+        print(f"  bare mj_step, Python loop, every stage of the model's pipeline: {a:8.3f} s   (skipping {skipped}: "
+              f"same-run ratio median {statistics.median(pairs):5.3f}, each {' '.join(f'{x:.2f}' for x in pairs)})")
     if "bare compiled" in med:
         print(f"  bare compiled loop with (7), no controller:         {med['bare compiled']:8.3f} s")
     print(f"  ratio full / bare loop:  {f / lp:6.3f}   (target <= 1.3)")

@@ -5,7 +5,8 @@ What a user sees: the wall time of the whole process
 config, prepare and its checks, every run of the experiment, metrics, the table,
 summary.json), against the wall time of the smallest Python process that does the
 same physics: start, ``import mujoco``, load the very model the runs step
-(written by this script to an .mjb file first) and step it in a Python loop of
+(written by this script to an .mjb file first, in the plant's pipeline: with the
+stages the plant skips as idle skipped, ``Plant.pipeline()``) and step it in a Python loop of
 single ``mj_step`` calls, as many steps as all the runs together.  Figures and the
 recording are switched off: they are output work the bare process has no
 counterpart of (``--outputs`` times them too).  The two processes alternate,
@@ -65,6 +66,7 @@ def main() -> None:
     import mujoco
 
     from atls.config import load_experiment
+    from atls.plant import Plant
     from atls.prepare import prepare
 
     e = load_experiment(args.config)
@@ -79,7 +81,8 @@ def main() -> None:
     res: dict[str, list[tuple[float, float, float]]] = {k: [] for k in [*cases, "bare"]}
     with tempfile.TemporaryDirectory() as tmp:
         mjb = Path(tmp) / "model.mjb"
-        mujoco.mj_saveModel(p.robot.mj_model, str(mjb), None)
+        with Plant(p.robot).pipeline():  # the bare process steps the physics the runs step
+            mujoco.mj_saveModel(p.robot.mj_model, str(mjb), None)
         bare_cmd = [sys.executable, "-c", BARE, str(mjb), str(steps)]
         for _ in range(args.repeat):
             for name, cmd in cases.items():
