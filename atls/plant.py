@@ -172,7 +172,7 @@ class Plant:
         self.h = float(self.model.opt.timestep)
         self.actuator_joint, self.actuator_gear = actuator_map(self.model)
         self.clip_max = 0.0
-        idle = lean_stages and int(self.model.opt.disableflags) & int(_D.mjDSBL_CONSTRAINT) == 0 \
+        idle = lean_stages and (int(self.model.opt.disableflags) & int(_D.mjDSBL_CONSTRAINT)) == 0 \
             and constraint_free(self.model)
         self.skipped_stages: tuple[str, ...] = ("constraint",) if idle else ()
 
