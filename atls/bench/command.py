@@ -11,7 +11,7 @@ __all__ = ["configure_parser", "command"]
 
 def configure_parser(p: argparse.ArgumentParser) -> None:
     from atls.bench.suite import DEFAULT_SUITE
-    from atls.sweep.command import backend_options
+    from atls.sweep.command import backend_options, table_options
 
     p.description = (
         "Run a benchmark suite: every experiment x scaler (x noise seeds) through the sweep machinery, then "
@@ -29,16 +29,9 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
                    help="comma-separated scalers to run instead of the suite's: built-in names, plugin names or "
                    "module:attribute references (default: the suite's scalers)")
     backend_options(p)
-    p.add_argument("--out", default="runs", metavar="DIR",
-                   help="output folder (default: runs); the bench writes DIR/<suite>/")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--force", action="store_true", help="start over, replacing an earlier bench's table and report "
-                   "(default, with neither --force nor --resume: refuse to touch them, exit status 1)")
-    g.add_argument("--resume", action="store_true", help="keep the runs in the table, run only the missing ones, "
-                   "then write the report again (default: see --force)")
+    table_options(p, "bench", writes="suite", replaced="table and report", resumed=", then write the report again")
     p.add_argument("--no-recording", action="store_true",
                    help="skip the Rerun recordings (default: write one .rrd per experiment)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr (default: show one)")
 
 
 def command(args: argparse.Namespace) -> int:

@@ -6,7 +6,7 @@ import argparse
 
 from atls.errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_RUNS_FAILED, UsageError
 
-__all__ = ["configure_parser", "backend_options", "command"]
+__all__ = ["configure_parser", "backend_options", "table_options", "command"]
 
 
 def backend_options(p: argparse.ArgumentParser) -> None:
@@ -21,6 +21,20 @@ def backend_options(p: argparse.ArgumentParser) -> None:
                    help="the Ray cluster to run on, host:port (ray backend; default: a local Ray instance)")
 
 
+def table_options(p: argparse.ArgumentParser, command: str, writes: str, replaced: str, resumed: str = "") -> None:
+    """``--out``, ``--force`` / ``--resume`` and ``--no-progress``: the resumable run table of ``command``
+    (``atls sweep`` and ``atls bench``), which writes ``DIR/<writes>/``; ``--force`` replaces its
+    ``replaced``, ``--resume`` runs the missing runs, ``resumed`` says what it does after them."""
+    p.add_argument("--out", default="runs", metavar="DIR",
+                   help=f"output folder (default: runs); the {command} writes DIR/<{writes}>/")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--force", action="store_true", help=f"start over, replacing an earlier {command}'s {replaced} "
+                   "(default, with neither --force nor --resume: refuse to touch them, exit status 1)")
+    g.add_argument("--resume", action="store_true", help="keep the runs in the table, run only the missing ones"
+                   f"{resumed} (default: see --force)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr (default: show one)")
+
+
 def configure_parser(p: argparse.ArgumentParser) -> None:
     p.description = ("Run the [sweep] of an experiment config: every grid point of noise seeds and amplitudes, "
                      "limit scales, gains, model mismatch and scalers; write runs.parquet, stats.json and plots. "
@@ -29,18 +43,11 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("config", metavar="CONFIG", help="experiment TOML file (or a built-in experiment's name) "
                    "with a [sweep] section")
     backend_options(p)
-    p.add_argument("--out", default="runs", metavar="DIR",
-                   help="output folder (default: runs); the sweep writes DIR/<experiment>/")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--force", action="store_true", help="start over, replacing an earlier sweep's outputs "
-                   "(default, with neither --force nor --resume: refuse to touch them, exit status 1)")
-    g.add_argument("--resume", action="store_true", help="keep the runs in the table, run only the missing ones (default: "
-                   "see --force)")
+    table_options(p, "sweep", writes="experiment", replaced="outputs")
     p.add_argument("--limit", type=int, default=None, metavar="N",
                    help="run at most N of the missing runs now, spread over the grid (default: all)")
     p.add_argument("--seeds", type=int, default=None, metavar="N",
                    help="use only the first N seeds of every grid (default: all the config lists)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr (default: show one)")
 
 
 def command(args: argparse.Namespace) -> int:
