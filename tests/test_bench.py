@@ -296,6 +296,7 @@ def test_bench_runs_and_reports_a_failed_run(bench):
     entries = {(x["name"], e["scaler"]): e for x in bench["doc"]["experiments"] for e in x["entries"]}
     boom = entries[("my_arm", "bench_plugin:Exploding")]
     assert boom["verdict"] == "failed" and "exploded on purpose" in boom["failures"][0]
+    assert f"{len(rows)} runs (4 failed;" in (folder / "report.html").read_text()  # the page's header counts them
 
 
 def test_leaderboard_numbers_are_the_tables(bench):

@@ -192,7 +192,7 @@ def render_report(lb: Leaderboard, figures: dict[str, tuple[bytes, bytes]], meta
     load_text = f"; load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} at the start" if load else ""
     header = (f'<h1>atls bench: {_e(lb.suite)}</h1><p class="meta">{_e(lb.description)}</p>'
               f'<p class="meta">{_e(meta.get("created", ""))}; {len(lb.experiments)} experiments × '
-              f'{len(lb.scalers)} scalers, {meta.get("runs", "?")} runs ({meta.get("failed", 0)} failed; '
+              f'{len(lb.scalers)} scalers, {meta.get("runs", "?")} runs ({lb.failed_runs} failed; '
               f'{meta.get("new_runs", "?")} run by this invocation in {meta.get("grid_wall_s", 0):.0f} s on '
               f'{_e(meta.get("backend", "?"))}{load_text}); noise seeds {_e(meta.get("seeds", ""))}; '
               f'atls {_e(meta.get("versions", {}).get("atls", "?"))}.</p>')
