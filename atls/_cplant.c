@@ -56,7 +56,6 @@ typedef void (*mj_error_fn)(const char *msg);
 static mj_step_fn g_step = NULL;
 static mj_error_fn *g_user_error = NULL; /* the address of mju_user_error in libmujoco */
 static mj_error_fn g_previous = NULL;    /* what was in it when the running period began */
-static int g_version = 0;
 
 static _Thread_local sigjmp_buf *t_jump = NULL;
 static _Thread_local char t_message[1024];
@@ -107,7 +106,6 @@ static PyObject *cplant_bind(PyObject *self, PyObject *args)
     }
     g_step = step;
     g_user_error = user_error;
-    g_version = v;
     return PyLong_FromLong(v);
 }
 
@@ -123,8 +121,7 @@ typedef struct {
     double *bounds; /* lo[n], hi[n], tol[n] */
     int saturate;
     int busy;
-    double worst;    /* the largest amount clipped so far */
-    long long steps; /* physics steps taken */
+    double worst; /* the largest amount clipped so far */
 } Stepper;
 
 static void Stepper_dealloc(Stepper *s)
@@ -225,7 +222,6 @@ static int Stepper_init(Stepper *s, PyObject *args, PyObject *kwds)
     s->n = n;
     s->saturate = saturate;
     s->worst = 0.0;
-    s->steps = 0;
     s->model = Py_NewRef(model);
     s->data = Py_NewRef(data);
     return 0;
@@ -241,7 +237,7 @@ static long period(Stepper *s, long substeps)
     const Py_ssize_t n = s->n;
     const double *lo = s->bounds, *hi = s->bounds + n, *tol = s->bounds + 2 * n;
     const int saturate = s->saturate;
-    volatile long i = 0, count = 0;
+    long i = 0, count = 0; /* not read after a longjmp: worst is */
     volatile double worst = s->worst;
     sigjmp_buf jump;
 
@@ -249,7 +245,6 @@ static long period(Stepper *s, long substeps)
     *g_user_error = on_mj_error;
     if (sigsetjmp(jump, 0) != 0) {
         *g_user_error = g_previous;
-        s->steps += i;
         s->worst = worst;
         return -1;
     }
@@ -280,7 +275,6 @@ static long period(Stepper *s, long substeps)
     }
     t_jump = NULL;
     *g_user_error = g_previous;
-    s->steps += substeps;
     s->worst = worst;
     return count;
 }
@@ -373,7 +367,6 @@ fail:
 }
 
 static PyObject *Stepper_get_worst(Stepper *s, void *closure) { return PyFloat_FromDouble(s->worst); }
-static PyObject *Stepper_get_steps(Stepper *s, void *closure) { return PyLong_FromLongLong(s->steps); }
 
 static PyMethodDef Stepper_methods[] = {
     {"period", (PyCFunction)Stepper_period, METH_O,
@@ -387,7 +380,6 @@ static PyMethodDef Stepper_methods[] = {
 
 static PyGetSetDef Stepper_getset[] = {
     {"worst", (getter)Stepper_get_worst, NULL, "the largest amount clipped so far", NULL},
-    {"steps", (getter)Stepper_get_steps, NULL, "physics steps taken", NULL},
     {NULL, NULL, NULL, NULL, NULL},
 };
 
@@ -405,13 +397,10 @@ static PyTypeObject StepperType = {
     .tp_new = PyType_GenericNew,
 };
 
-static PyObject *cplant_version(PyObject *self, PyObject *noargs) { return PyLong_FromLong(g_version); }
-
 static PyMethodDef module_methods[] = {
     {"bind", cplant_bind, METH_VARARGS,
      "bind(libpath, expected_version) -> int: resolve mj_step from the libmujoco already loaded from libpath, "
      "checking that its mj_version() is expected_version."},
-    {"version", cplant_version, METH_NOARGS, "the bound library's mj_version(), 0 before bind()"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -17,7 +17,8 @@ from atls.filter import Bounds
 from atls.paths import Path
 from atls.robots import InverseDynamics, Limits
 
-__all__ = ["CTTerms", "KBE", "shrunk_torque_range", "acceleration_bounds", "velocity_bound"]
+__all__ = ["CTTerms", "KBE", "shrunk_torque_range", "acceleration_bounds", "velocity_bound",
+           "velocity_bound_along"]
 
 _INF = math.inf
 
@@ -90,6 +91,18 @@ def velocity_bound(g1: list[float], qdot_min: list[float], qdot_max: list[float]
         if rho < v_max:
             v_max = rho
     return v_max
+
+
+def velocity_bound_along(path: Path, limits: Limits, x: np.ndarray) -> np.ndarray:
+    """Eqs. (14)-(15) at each path position of ``x``: the bound ``xdot^+(x_k)`` the joint-velocity
+    ``limits`` set there (recomputed from the path, so it exists for scalers that compute none)."""
+    g = np.zeros((3, path.n))
+    lo, hi = limits.qdot_min.tolist(), limits.qdot_max.tolist()
+    out = np.empty(len(x))
+    for k in range(len(x)):
+        path.evaluate(float(x[k]), g)
+        out[k] = velocity_bound(g[1].tolist(), lo, hi)
+    return out
 
 
 class KBE:

@@ -38,8 +38,8 @@ from atls.run import RunResult, run
 from atls.summary import error_row, summary_row
 from atls.tables import fmt, render
 
-__all__ = ["DEFAULT_SCALERS", "VELOCITY_LEAVE_TOL", "PeerFigures", "Entry", "Comparison", "compare",
-           "compare_specs", "parse_scalers", "velocity_bound_left", "lag_figures", "asymmetric_use",
+__all__ = ["DEFAULT_SCALERS", "VELOCITY_LEAVE_TOL", "PeerFigures", "Entry", "Comparison", "compare", "timed_run",
+           "compare_specs", "own_options", "parse_scalers", "velocity_bound_left", "lag_figures", "asymmetric_use",
            "format_compare_table", "TimedScaler"]
 
 DEFAULT_SCALERS = ("none", "atls", "atls_lookahead", "symmetric", "dahl_nielsen", "ruckig", "toppra")
@@ -121,17 +121,12 @@ def velocity_bound_left(log, path, limits, tol: float = VELOCITY_LEAVE_TOL) -> d
     logged ``x_k`` (it exists for scalers that compute no bounds too).  Only samples on
     the path (``x_k <= x_end``) count; overshooting the end is the metric ``x_overshoot``.
     """
-    from atls.bounds import velocity_bound
+    from atls.bounds import velocity_bound_along
     from atls.metrics import COMPLETION_TOL
 
     n = log.length
     x, xdot, t = log.x, log.xdot, log.t
-    g = np.zeros((3, path.n))
-    vmax = np.empty(n)
-    lo, hi = limits.qdot_min.tolist(), limits.qdot_max.tolist()
-    for k in range(n):
-        path.evaluate(float(x[k]), g)
-        vmax[k] = velocity_bound(g[1].tolist(), lo, hi)
+    vmax = velocity_bound_along(path, limits, x)
     on_path = x <= path.x_end + COMPLETION_TOL
     with np.errstate(invalid="ignore", divide="ignore"):
         excess = np.where(on_path & np.isfinite(vmax), xdot - vmax, -np.inf)
@@ -233,50 +228,59 @@ def run_name(scaler: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]", "_", scaler).lstrip("._-") or "scaler"
 
 
+def own_options(experiment, name: str) -> dict | None:
+    """The options the experiment gives scaler ``name`` in its first noise-free run on the true
+    model, or ``None`` where it has no such run."""
+    for r in experiment.runs:
+        if r.scaler == name and r.noise is None and r.mass_scale == 1.0 and r.friction_scale == 1.0:
+            return dict(r.options)
+    return None
+
+
 def compare_specs(experiment, names: Sequence[str]) -> list[RunSpec]:
     """One noise-free run per scaler, named after it, with the experiment's options for it if any."""
-    specs = []
-    for name in names:
-        options: dict = {}
-        for r in experiment.runs:
-            if r.scaler == name and r.noise is None and r.mass_scale == 1.0 and r.friction_scale == 1.0:
-                options = dict(r.options)
-                break
-        specs.append(RunSpec(run_name(name), name, scalers.effective(name, options)))
-    return specs
+    return [RunSpec(run_name(name), name, scalers.effective(name, own_options(experiment, name) or {}))
+            for name in names]
 
 
-def parse_scalers(text: str | None) -> list[str]:
-    """``--scalers a,b,...`` checked (every name resolves, none twice); default: the built-in peers."""
+def parse_scalers(text: str | None, command: str = "atls compare") -> list[str]:
+    """``--scalers a,b,...`` of ``command`` checked (every name resolves, none twice); default: the
+    built-in peers."""
     if text is None:
         return [n for n in DEFAULT_SCALERS if scalers.REGISTRY.known(n)]
     names = [n.strip() for n in text.split(",") if n.strip()]
     if not names:
-        raise UsageError("atls compare", "--scalers", "give at least one scaler name, e.g. --scalers atls,ruckig")
+        raise UsageError(command, "--scalers", "give at least one scaler name, e.g. --scalers atls,ruckig")
     for n in names:
         try:
             scalers.REGISTRY.resolve(n)
         except scalers.UnknownName as exc:
-            raise UsageError("atls compare", "--scalers", str(exc)) from None
+            raise UsageError(command, "--scalers", str(exc)) from None
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
-        raise UsageError("atls compare", "--scalers", f"scaler {dup[0]!r} is given more than once")
+        raise UsageError(command, "--scalers", f"scaler {dup[0]!r} is given more than once")
     return names
 
 
-def _one(prepared: Prepared, spec: RunSpec) -> Entry:
+def timed_run(prepared: Prepared, spec: RunSpec) -> tuple[RunResult, TimedScaler]:
+    """One run with its scaler timed: the result and the :class:`TimedScaler` that wrapped it."""
     timed: list[TimedScaler] = []
 
     def wrap(scaler):
         timed.append(TimedScaler(scaler))
         return timed[-1]
 
+    result = run(prepared, spec, wrap=wrap)
+    return result, timed[0]
+
+
+def _one(prepared: Prepared, spec: RunSpec) -> Entry:
     try:
-        result = run(prepared, spec, wrap=wrap)
+        result, timed = timed_run(prepared, spec)
     except Exception as exc:  # one failing peer must not hide the others
         traceback.print_exc(file=sys.stderr)
         return Entry(spec, error=f"{type(exc).__name__}: {exc}")
-    return Entry(spec, result, peer_figures(result, timed[0], prepared))
+    return Entry(spec, result, peer_figures(result, timed, prepared))
 
 
 def compare(prepared: Prepared, names: Sequence[str] = DEFAULT_SCALERS, *,

@@ -117,11 +117,6 @@ class ControlCallback:
         self.k = 0
         self.calls = 0
 
-    def reset(self) -> None:
-        self.k = 0
-        self.calls = 0
-        self.scaler.reset()
-
     def __call__(self, model, data) -> None:
         self.calls += 1
         t = data.time

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["NoiseSpec", "Sensor"]
+__all__ = ["NoiseSpec", "Sensor", "silent"]
 
 
 @dataclass(frozen=True)
@@ -36,6 +36,11 @@ class NoiseSpec:
     def as_dict(self) -> dict:
         return {"kind": self.kind, "q_pp": self.q_pp, "qdot_pp": self.qdot_pp, "seed": self.seed,
                 "nan_rate": self.nan_rate}
+
+
+def silent(noise: NoiseSpec | None) -> bool:
+    """Whether ``noise`` adds nothing to a measurement (none, or zero amplitudes and no dropouts)."""
+    return noise is None or (noise.q_pp == 0 and noise.qdot_pp == 0 and noise.nan_rate == 0)
 
 
 def _draw(rng: np.random.Generator, kind: str, pp: float, shape: tuple[int, int]) -> np.ndarray:

@@ -20,14 +20,12 @@ def make_overlay_figure(results: Sequence, prepared):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from atls.bounds import velocity_bound
+    from atls.bounds import velocity_bound_along
 
     fig = Figure(figsize=(10.5, 10.0))
     FigureCanvasAgg(fig)
     axes = fig.subplots(3, 1, sharex=True)
     lim = prepared.robot.limits
-    lo, hi = lim.qdot_min.tolist(), lim.qdot_max.tolist()
-    g = np.zeros((3, prepared.path.n))
     top = 0.0
     first = results[0].log
     # r(t) drawn above the runs (zorder): where a run follows r exactly, r stays visible
@@ -37,10 +35,7 @@ def make_overlay_figure(results: Sequence, prepared):
         lw = max(2.6 - 0.3 * i, 0.9)  # earlier runs thicker: coinciding curves stay visible
         axes[0].plot(log.t, log.x, color=c, lw=lw, label=res.spec.name)
         axes[1].plot(log.t, log.xdot, color=c, lw=lw, label=f"ẋ {res.spec.name}")
-        vmax = np.empty(log.length)
-        for k in range(log.length):
-            prepared.path.evaluate(float(log.x[k]), g)
-            vmax[k] = velocity_bound(g[1].tolist(), lo, hi)
+        vmax = velocity_bound_along(prepared.path, lim, log.x)
         axes[1].plot(log.t, vmax, color=c, lw=0.8, ls=":")
         e = np.linalg.norm(log.q_d - log.q, axis=1)
         axes[2].semilogy(log.t, np.maximum(e, 1e-12), color=c, lw=1.0, label=res.spec.name)

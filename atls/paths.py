@@ -15,7 +15,7 @@ import numpy as np
 
 from atls.registry import Registry
 
-__all__ = ["Path", "Ellipse", "JointSpline", "joint_reference", "KINDS"]
+__all__ = ["Path", "Ellipse", "JointSpline", "joint_reference", "points_along", "KINDS"]
 
 
 class Path(Protocol):
@@ -81,6 +81,16 @@ def joint_reference(
     np.multiply(g[1], xdot, out=out[1])
     np.multiply(g[2], xdot * xdot, out=out[2])
     out[2] += g[1] * xddot
+    return out
+
+
+def points_along(path: Path, points: int) -> np.ndarray:
+    """``Gamma(x)`` at ``points`` values of x evenly from ``x_start`` to ``x_end``: shape ``(points, n)``."""
+    g = np.zeros((3, path.n))
+    out = np.empty((points, path.n))
+    for i, x in enumerate(np.linspace(path.x_start, path.x_end, points)):
+        path.evaluate(float(x), g)
+        out[i] = g[0]
     return out
 
 

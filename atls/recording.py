@@ -66,6 +66,7 @@ from atls.errors import WriteError, last_line
 from atls.robot_view import body_entities, body_poses, log_robot_geometry, moving_bodies, site_positions, tool_site, visual_model
 from atls.metrics import TORQUE_TOL
 from atls.outputs import atomic_path
+from atls.paths import points_along
 from atls.units import units_of
 
 __all__ = [
@@ -167,16 +168,6 @@ def _metrics_markdown(result, notes: Iterable[str]) -> str:
 # --- one run ----------------------------------------------------------------------------
 
 
-def _path_points(path, points: int = PATH_POINTS) -> np.ndarray:
-    """``Gamma(x)`` at ``points`` values of x from ``x_start`` to ``x_end``: ``(points, n)``."""
-    g = np.zeros((3, path.n))
-    out = np.empty((points, path.n))
-    for i, x in enumerate(np.linspace(path.x_start, path.x_end, points)):
-        path.evaluate(float(x), g)
-        out[i] = g[0]
-    return out
-
-
 class _RunRecorder:
     """The entities of one run under ``runs/<name>``, one method per group; ``notes`` collects
     what the metrics panel should say about how they are drawn."""
@@ -265,7 +256,7 @@ class _RunRecorder:
     def plane(self, plane: PlaneProjection) -> None:
         """The path in the plane: the reference, the travelled path, the moving point."""
         rec, base, idx = self.rec, self.base, self.idx
-        ref2 = plane.project(_path_points(self.setup.path))
+        ref2 = plane.project(points_along(self.setup.path, PATH_POINTS))
         act2 = plane.project(self.log.q)
         # Both strips start at the same point, where the viewer would draw their labels on top
         # of each other: the labels stay for hovering, the view's title says the colours.
@@ -297,7 +288,7 @@ class _RunRecorder:
                              columns=rr.Transform3D.columns(translation=pos[:, b], quaternion=quat[:, b]))
         site = tool_site(m)
         if site is not None:
-            ref3 = site_positions(m, site, _path_points(self.setup.path))
+            ref3 = site_positions(m, site, points_along(self.setup.path, PATH_POINTS))
             act3 = site_positions(m, site, np.asarray(self.log.q)[idx])
             rec.log(f"{root}/ee_reference", rr.LineStrips3D([ref3], colors=[_RED], radii=[0.003]), static=True)
             rec.log(f"{root}/ee_actual", rr.LineStrips3D([act3], colors=[_BLUE], radii=[0.003]), static=True)

@@ -41,7 +41,14 @@ __all__ = ["RunResult", "run", "run_all", "FILTER_CORE", "PLANT_LOOP", "CONTROL_
 
 PLANT_LOOP = plants.IMPLEMENTATION
 """The plant loop a run uses by default: ``"C"`` (compiled) or ``"Python"``."""
-CONTROL_CYCLE = lean.IMPLEMENTATION if PLANT_LOOP == "C" else "Python"
+
+
+def _default_cycle(loop: str) -> str:
+    """The control cycle a loop runs by default: the lean one where built, in the compiled loop only."""
+    return lean.IMPLEMENTATION if loop == "C" else "Python"
+
+
+CONTROL_CYCLE = _default_cycle(PLANT_LOOP)
 """The control cycle a run uses by default: ``"C"`` (the lean cycle, in the compiled loop only) or ``"Python"``."""
 
 
@@ -73,7 +80,7 @@ def choose(plant_loop: str | None = None, control_cycle: str | None = None) -> t
     loop = plant_loop or PLANT_LOOP
     if loop == "C" and plants.IMPLEMENTATION != "C":
         raise ValueError(f"the compiled plant loop is not available: {plants.C_LOOP_PROBLEM or 'ATLS_PURE_PYTHON'}")
-    cycle = control_cycle or (lean.IMPLEMENTATION if loop == "C" else "Python")
+    cycle = control_cycle or _default_cycle(loop)
     if cycle == "C" and lean.IMPLEMENTATION != "C":
         raise ValueError(f"the lean control cycle is not available: {lean.C_CYCLE_PROBLEM or 'ATLS_PURE_PYTHON'}")
     if cycle == "C" and loop != "C":
@@ -108,7 +115,7 @@ def run(prepared: Prepared, spec: RunSpec | str, *,
     sensor.start(plant.data.qpos, plant.data.qvel)
     scaler.reset()
     t0 = time.perf_counter()
-    _simulate(plant, loop, cycle, (scaler, prepared.path, controller, sensor, log), prepared.substeps, e.sample_time,
+    _simulate(plant, loop, cycle, scaler, prepared.path, controller, sensor, log, prepared.substeps, e.sample_time,
               robot.clock_adr)
     wall = time.perf_counter() - t0
     metrics = compute_metrics(log, robot.limits, prepared.path.x_end, prepared.timelaw.t_end,
@@ -119,11 +126,11 @@ def run(prepared: Prepared, spec: RunSpec | str, *,
                      plant_loop=loop, control_cycle=cycle, plant_skipped=plant.skipped_stages)
 
 
-def _simulate(plant: Plant, loop: str, cycle: str, parts: tuple, substeps: int, T: float, clock_adr: int) -> None:
-    """Every control period of the run, in the chosen loop and cycle (``parts``: the scaler, the
-    path, the controller, the sensor and the log, all reset; ``clock_adr``: the clock sensor the
-    reference callback tells a step's start by)."""
-    scaler, path, controller, sensor, log = parts
+def _simulate(plant: Plant, loop: str, cycle: str, scaler: scalers.Scaler, path, controller: ComputedTorque,
+              sensor: Sensor, log: Log, substeps: int, T: float, clock_adr: int) -> None:
+    """Every control period of the run, in the chosen loop and cycle (the scaler, the path, the
+    controller, the sensor and the log all reset; ``clock_adr``: the clock sensor the reference
+    callback tells a step's start by)."""
     n_samples = log.n_samples
     if cycle == "C":
         with lean.LeanCycle(scaler, path, controller, sensor, log, plant.data, plant.actuator_joint,

@@ -36,6 +36,8 @@ from atls import data
 from atls.plant import Plant
 from atls.robots import load_robot
 
+from machine import load_average  # benchmarks/machine.py, beside this script
+
 SUBSTEPS = 10
 
 
@@ -84,7 +86,7 @@ def main() -> None:
     robot = load_robot(data.model_file("cartesian_planar"))
     cores = os.cpu_count() or 1
     print(f"paper model, {SUBSTEPS} RK4 steps per period, {args.samples} periods per simulation; "
-          f"ns per physics step, medians of {args.repeat}; {cores} CPUs; load {os.getloadavg()[0]:.2f}")
+          f"ns per physics step, medians of {args.repeat}; {load_average(cpus=True)}")
     print(f"{'nsim':>5} {'compiled':>9} {'batch 1 thr':>12} {'batch all':>10} {'nstep=10':>9}"
           f" {'batch1/compiled':>16} {'batch all/(compiled/cores)':>27}")
     for nsim in (int(s) for s in args.nsim.split(",")):
@@ -96,7 +98,7 @@ def main() -> None:
             runs["bn"].append(batched(robot, nsim, args.samples, 1, saturate=False))
         c, b1, ba, bn = (statistics.median(v) * 1e9 for v in runs.values())
         print(f"{nsim:>5} {c:>9.0f} {b1:>12.0f} {ba:>10.0f} {bn:>9.0f} {b1 / c:>16.3f} {ba / (c / cores):>27.3f}")
-    print(f"after: load {os.getloadavg()[0]:.2f}")
+    print(f"after: {load_average(cpus=True)}")
 
 
 if __name__ == "__main__":

@@ -90,7 +90,7 @@ def measure_builds(tmp: Path, seeds: int, workers: int) -> None:
     p = tmp / "paper_cartesian_sweep.toml"
     p.write_text(text)
     s = sw.load_sweep(p).limited(seeds)
-    job = sw.Job(s.experiment, s.base, s.base_noise, s.options, s.config_hash)
+    job = sw.Job.of(s)
     points = list(s.points)
     print(f"builds: the paper sweep's first {seeds} seeds ({len(points)} runs of 0.05 s) on {workers} fresh worker "
           f"processes; before: {load_average()}")

@@ -153,8 +153,8 @@ def test_order_does_not_matter(one_worker):
     s, one = one_worker
     from atls.sweep import worker
 
-    job = sw.Job(s.experiment, s.base, s.base_noise, s.options, s.config_hash)
-    worker._PREPARED.clear()
+    job = sw.Job.of(s)
+    worker.forget_prepared()
     rows = {r["run_id"]: r for r in (sw.execute(job, p) for p in reversed(s.points))}
     assert comparable([rows[p["run_id"]] for p in s.points]) == comparable(sw.read_table(one.table))
 
@@ -265,7 +265,7 @@ def test_failed_runs_are_recorded_and_the_sweep_goes_on(tmp_path):
 
 def test_an_exception_in_a_run_is_a_failed_row(tmp_path, monkeypatch):
     s = sw.load_sweep(config(tmp_path, "[sweep]\nseeds = 1\n", name="boom"))
-    job = sw.Job(s.experiment, s.base, s.base_noise, s.options, s.config_hash)
+    job = sw.Job.of(s)
     import atls.run
 
     atls_run_real = atls.run.run
@@ -309,7 +309,7 @@ def test_warnings_of_a_run_go_into_its_row(tmp_path, monkeypatch):
     import atls.run
 
     s = sw.load_sweep(config(tmp_path, "[sweep]\nseeds = 1\n", name="warn"))
-    job = sw.Job(s.experiment, s.base, s.base_noise, s.options, s.config_hash)
+    job = sw.Job.of(s)
     real = atls.run.run
 
     def noisy(*a, **k):

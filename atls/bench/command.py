@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from atls.errors import EXIT_EXISTS, EXIT_INTERRUPTED, EXIT_OK, EXIT_RUNS_FAILED, UsageError
+from atls.errors import EXIT_EXISTS, EXIT_INTERRUPTED, EXIT_OK, EXIT_RUNS_FAILED
 
 __all__ = ["configure_parser", "command"]
 
@@ -41,12 +41,7 @@ def command(args: argparse.Namespace) -> int:
     from atls.outputs import out_root
 
     out = out_root("atls bench", args.out)
-    scalers = None
-    if args.scalers is not None:
-        try:
-            scalers = parse_scalers(args.scalers)
-        except UsageError as exc:
-            raise UsageError("atls bench", "--scalers", exc.message) from None
+    scalers = None if args.scalers is None else parse_scalers(args.scalers, "atls bench")
     try:  # SIGTERM arrives as KeyboardInterrupt (atls.cli): the table keeps what is done
         lb = bench(args.suite, scalers=scalers, out=out, workers=args.workers, backend=args.backend,
                    address=args.address, force=args.force, resume=args.resume, progress=not args.no_progress,

@@ -9,16 +9,11 @@ worst by 23 % (0.121 rad/s over it) at t = 0.83 s (x = 1.9 rad)".  A clean run g
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 from atls.bench import rules
 
 __all__ = ["explain", "relative"]
-
-
-def _n(v: Any) -> float | None:
-    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) else None
 
 
 def relative(r: float) -> str:
@@ -27,7 +22,7 @@ def relative(r: float) -> str:
 
 
 def _at(t: Any, x: Any, x_unit: str) -> str:
-    t, x = _n(t), _n(x)
+    t, x = rules.num(t), rules.num(x)
     if t is None:
         return ""
     where = "" if x is None else f" (x = {x:.4g}{'' if x_unit == '1' else ' ' + x_unit})"
@@ -35,12 +30,12 @@ def _at(t: Any, x: Any, x_unit: str) -> str:
 
 
 def _velocity(row: dict, xu: str) -> str | None:
-    if (_n(row.get("velocity_bound_left_s")) or 0.0) <= 0:
+    if (rules.num(row.get("velocity_bound_left_s")) or 0.0) <= 0:
         return None
     rate = "1/s" if xu == "1" else f"{xu}/s"
     text = (f"left the velocity bound xdot+(x) for {row['velocity_bound_left_s']:.3g} s, first at "
             f"{_at(row.get('velocity_bound_left_first_t'), row.get('velocity_bound_left_first_x'), xu)}")
-    rel, exc = _n(row.get("velocity_bound_left_worst_rel")), _n(row.get("velocity_bound_left_worst_excess"))
+    rel, exc = rules.num(row.get("velocity_bound_left_worst_rel")), rules.num(row.get("velocity_bound_left_worst_excess"))
     if rel is not None and exc is not None:
         text += (f"; worst {relative(rel)} ({exc:.3g} {rate} over it) at "
                  f"{_at(row.get('velocity_bound_left_worst_t'), row.get('velocity_bound_left_worst_x'), xu)}")
@@ -48,26 +43,26 @@ def _velocity(row: dict, xu: str) -> str | None:
 
 
 def _torque(row: dict, info) -> str | None:
-    if (_n(row.get("torque_cross_s")) or 0.0) <= 0:
+    if (rules.num(row.get("torque_cross_s")) or 0.0) <= 0:
         return None
     xu = info.units["x"]
     text = (f"the torque command (8) went beyond its bound (6) by more than {rules.TORQUE_CROSS_TOL:.0%} for "
             f"{row['torque_cross_s']:.3g} s, first at {_at(row.get('torque_cross_first_t'), row.get('torque_cross_first_x'), xu)}")
-    rel = _n(row.get("torque_excess_rel"))
+    rel = rules.num(row.get("torque_excess_rel"))
     if rel is not None:
         text += (f"; worst {relative(rel)} (joint {row.get('torque_excess_rel_joint')}) at "
                  f"{_at(row.get('torque_excess_rel_t'), row.get('torque_excess_rel_x'), xu)}")
-        exc = _n(row.get("torque_excess"))
+        exc = rules.num(row.get("torque_excess"))
         if exc is not None:
             text += f", {exc:.3g} {info.units['tau']} over it at most"
     return text
 
 
 def _infeasible(row: dict) -> str | None:
-    s = _n(row.get("infeasible_s")) or 0.0
+    s = rules.num(row.get("infeasible_s")) or 0.0
     if s <= 0:
         return None
-    first = _n(row.get("first_infeasible_t"))
+    first = rules.num(row.get("first_infeasible_t"))
     return (f"met an empty acceleration range (U+ < U-) for {s:.3g} s"
             + (f", first at t = {first:.3f} s" if first is not None else "") + " (the filter then takes the midpoint)")
 
@@ -75,7 +70,7 @@ def _infeasible(row: dict) -> str | None:
 def _lost(entry: dict, info) -> str | None:
     if not entry["completed"]:
         return f"did not reach the end of the path within the experiment's {info.duration:g} s"
-    e = _n(entry.get("e_max"))
+    e = rules.num(entry.get("e_max"))
     if e is None or e <= info.threshold:
         return None
     q = info.units["q"]
@@ -88,7 +83,7 @@ def _noisy(entry: dict, noisy: list[dict], info) -> list[str]:
     bad = [r for r in noisy if r.get("status") != "ok"]
     if bad:
         out.append(f"{len(bad)} of {len(noisy)} noisy runs failed: {bad[0].get('error')}")
-    worst = _n(entry.get("e_max_worst"))
+    worst = rules.num(entry.get("e_max_worst"))
     if noisy and entry["tier"] < 2 and worst is not None and worst > info.threshold:
         q = info.units["q"]
         out.append(f"with noise the worst e_max over {len(noisy) - len(bad)} seeds, {worst:.3g} {q}, is above the "

@@ -23,6 +23,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from atls.bench import rules
+from atls.bounds import velocity_bound_along
 
 __all__ = ["small_multiples", "scatter", "scaler_color", "DPI"]
 
@@ -42,18 +43,6 @@ def _png(fig: Figure) -> bytes:
     return buf.getvalue()
 
 
-def _velocity_bound(log, path, limits) -> np.ndarray:
-    from atls.bounds import velocity_bound
-
-    g = np.zeros((3, path.n))
-    lo, hi = limits.qdot_min.tolist(), limits.qdot_max.tolist()
-    out = np.empty(log.length)
-    for k in range(log.length):
-        path.evaluate(float(log.x[k]), g)
-        out[k] = velocity_bound(g[1].tolist(), lo, hi)
-    return out
-
-
 def _torque_ratio(log, limits) -> np.ndarray:
     tau = log.tau_cmd
     return np.where(tau >= 0, tau / np.abs(limits.tau_max), tau / np.abs(limits.tau_min))
@@ -70,7 +59,7 @@ def _row(axes, result, prepared, color: str, t_max: float) -> None:
     ax_x, ax_v, ax_t = axes
     ax_x.plot(log.t, log.r, color="k", ls="--", lw=1.0)
     ax_x.plot(log.t, log.x, color=color, lw=1.5)
-    vmax = _velocity_bound(log, prepared.path, lim)
+    vmax = velocity_bound_along(prepared.path, lim, log.x)
     shown = log.t <= t_max
     finite = vmax[np.isfinite(vmax) & shown]
     top = max(float(np.nanmax(log.xdot[shown])) if shown.any() else 0.0,

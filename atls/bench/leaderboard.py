@@ -12,7 +12,6 @@ a pandas DataFrame (:meth:`Leaderboard.frame`), the suite's ranking
 
 from __future__ import annotations
 
-import math
 import statistics
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -88,10 +87,6 @@ _NOMINAL = ("e_max", "e_max_measured", "t_complete", "delay", "torque_saturation
             "infeasible_s", "lag_at_r_end")
 
 
-def _num(v: Any) -> float | None:
-    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) else None
-
-
 def _over_seeds(values: list[float]) -> tuple[float | None, float | None]:
     return (statistics.median(values), max(values)) if values else (None, None)
 
@@ -99,10 +94,10 @@ def _over_seeds(values: list[float]) -> tuple[float | None, float | None]:
 def _entry(experiment: str, scaler: str, nominal: dict | None, noisy: list[dict],
            info: ExperimentInfo) -> dict[str, Any]:
     e: dict[str, Any] = {"experiment": experiment, "scaler": scaler}
-    e.update({k: _num(nominal.get(k)) if nominal else None for k in _NOMINAL})
+    e.update({k: rules.num(nominal.get(k)) if nominal else None for k in _NOMINAL})
     ok = [r for r in noisy if r.get("status") == "ok"]
     for k in ("e_max", "e_max_measured"):  # no noise in the experiment: no figures over seeds
-        vals = [v for v in (_num(r.get(k)) for r in ok) if v is not None]
+        vals = [v for v in (rules.num(r.get(k)) for r in ok) if v is not None]
         e[f"{k}_median"], e[f"{k}_worst"] = _over_seeds(vals)
     e["runs"] = (1 if nominal else 0) + len(noisy)
     e["noisy_runs"] = len(noisy)
@@ -131,7 +126,7 @@ def best_values(entries: Sequence[dict[str, Any]]) -> dict[str, float]:
     best = {}
     held = [e for e in entries if e["tier"] < 2] or [e for e in entries if e["tier"] < 3]
     for name, _, _ in COLUMNS:
-        vals = [_num(e.get(name)) for e in held if not (name == "t_over_toppra" and e["scaler"] == "toppra")]
+        vals = [rules.num(e.get(name)) for e in held if not (name == "t_over_toppra" and e["scaler"] == "toppra")]
         vals = [v for v in vals if v is not None]
         if vals:
             best[name] = min(vals)

@@ -25,7 +25,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from atls.bench.suite import Suite
+from atls.compare import own_options
 from atls.config import Experiment
+from atls.noise import silent
 from atls.sweep.grid import Sweep, parse_sweep
 from atls.sweep.worker import JOB_KEY, Job
 
@@ -35,22 +37,14 @@ FIGURES = "atls.bench.runfigures:run_figures"
 """The figures function of the benchmark's jobs (see :class:`atls.sweep.worker.Job`)."""
 
 
-def _silent(noise) -> bool:
-    return noise is None or (noise.q_pp == 0 and noise.qdot_pp == 0 and noise.nan_rate == 0)
-
-
 def _plain(r) -> bool:
     return r.mass_scale == 1.0 and r.friction_scale == 1.0
 
 
 def grid_table(e: Experiment, scalers: tuple[str, ...], seeds: tuple[int, ...]) -> dict[str, Any]:
     """The ``[sweep]`` table of experiment ``e`` in the suite (see the module text)."""
-    options: dict[str, dict] = {}
-    for name in scalers:
-        own = next((r for r in e.runs if r.scaler == name and r.noise is None and _plain(r)), None)
-        if own is not None:
-            options[name] = dict(own.options)
-    noisy = [r for r in e.runs if not _silent(r.noise)]
+    options = {name: own for name in scalers if (own := own_options(e, name)) is not None}
+    noisy = [r for r in e.runs if not silent(r.noise)]
     table: dict[str, Any] = {"scaler": list(scalers)}
     if options:
         table["options"] = options
@@ -87,7 +81,7 @@ def plan(suite: Suite) -> Plan:
     for xi, e in enumerate(suite.experiments):
         s = parse_sweep(e.replace(raw={**e.raw, "sweep": grid_table(e, suite.scalers, suite.seeds)}))
         sweeps[e.name] = s
-        jobs[e.name] = Job(s.experiment, s.base, s.base_noise, s.options, s.config_hash, figures=FIGURES)
+        jobs[e.name] = Job.of(s, figures=FIGURES)
         for pi, p in enumerate(s.points):
             q = dict(p, run_id=f"{JOB_KEY}={e.name}|{p['run_id']}", _figures=p["seed"] is None)
             q[JOB_KEY] = e.name

@@ -28,9 +28,10 @@ from typing import Any, Sequence
 import numpy as np
 
 from atls.compare import VELOCITY_LEAVE_TOL
+from atls.paths import points_along
 
 __all__ = ["TORQUE_CROSS_TOL", "VELOCITY_LEAVE_TOL", "PATH_LOST_FRACTION", "TIERS", "RULE", "PATH_LOST_RULE",
-           "path_size", "judge", "rank_key", "competition_ranks", "rank_suite"]
+           "path_size", "num", "judge", "rank_key", "competition_ranks", "rank_suite"]
 
 TORQUE_CROSS_TOL = 0.01
 """A torque bound counts as crossed where the command (8) exceeds it by more than 1 % of the bound:
@@ -60,15 +61,12 @@ RULE = ("Each scaler is judged on its noise-free run of each experiment: first t
 
 def path_size(path, points: int = 1001) -> float:
     """The diagonal of the box that the path's joint coordinates span (joint units)."""
-    g = np.zeros((3, path.n))
-    q = np.empty((points, path.n))
-    for i, x in enumerate(np.linspace(path.x_start, path.x_end, points)):
-        path.evaluate(float(x), g)
-        q[i] = g[0]
+    q = points_along(path, points)
     return float(np.linalg.norm(q.max(axis=0) - q.min(axis=0)))
 
 
-def _num(v: Any) -> float | None:
+def num(v: Any) -> float | None:
+    """``v`` as a finite float, or ``None`` (a missing, boolean or non-finite table value)."""
     return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) else None
 
 
@@ -77,10 +75,10 @@ def judge(row: dict[str, Any] | None, threshold: float) -> dict[str, Any]:
     if row is None or row.get("status") != "ok":
         return {"tier": 3, "verdict": "failed", "completed": False, "torque_crossed": False,
                 "velocity_left": False, "bound_crossed": False, "path_lost": False}
-    completed = _num(row.get("t_complete")) is not None
-    torque = (_num(row.get("torque_cross_s")) or 0.0) > 0.0
-    velocity = (_num(row.get("velocity_bound_left_s")) or 0.0) > 0.0
-    e = _num(row.get("e_max"))
+    completed = num(row.get("t_complete")) is not None
+    torque = (num(row.get("torque_cross_s")) or 0.0) > 0.0
+    velocity = (num(row.get("velocity_bound_left_s")) or 0.0) > 0.0
+    e = num(row.get("e_max"))
     lost = (not completed) or e is None or e > threshold
     tier = 2 if lost else (1 if torque or velocity else 0)
     return {"tier": tier, "verdict": TIERS[tier], "completed": completed, "torque_crossed": torque,
@@ -90,7 +88,7 @@ def judge(row: dict[str, Any] | None, threshold: float) -> dict[str, Any]:
 def rank_key(entry: dict[str, Any]) -> tuple:
     """The sort key of an experiment's entry (see the module text); smaller is better."""
     def val(k: str) -> float:
-        v = _num(entry.get(k))
+        v = num(entry.get(k))
         return math.inf if v is None else v
 
     if entry["tier"] == 2:  # a lost path: how far it was lost matters, not how fast it was run

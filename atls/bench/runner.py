@@ -170,14 +170,9 @@ def run_bench(suite: Suite, out_root: Path | str = "runs", *, workers: int | Non
     print(f"bench {suite.name}: {len(suite.experiments)} experiments x {len(suite.scalers)} scalers, "
           f"{len(plan.points)} runs ({len(plan.points) - len(to_run)} done before, {len(to_run)} to run now) on "
           f"{chosen.describe()}; table {table}", file=stream, flush=True)
-    order = {p["run_id"]: i for i, p in enumerate(plan.points)}
-
-    def ordered() -> list[dict]:
-        return sorted(by_id.values(), key=lambda r: (order.get(r["run_id"], len(order)), r["run_id"]))
-
     origin = {"suite": suite.name, "suite_file": str(suite.source),
               "experiments": {n: j.config_hash for n, j in plan.jobs.items()}}
-    done = run_points(chosen, plan.jobs, to_run, table, by_id, ordered, origin, progress=progress, err=err,
+    done = run_points(chosen, plan.jobs, to_run, table, by_id, list(plan.points), origin, progress=progress, err=err,
                       desc="bench")
     result = BenchResult(None, out_dir, table, len(plan.points), done.new, done.wall_s, done.interrupted)
     if done.interrupted:
@@ -194,7 +189,7 @@ def run_bench(suite: Suite, out_root: Path | str = "runs", *, workers: int | Non
     finally:
         from atls.sweep import worker
 
-        worker._PREPARED.clear()  # the re-runs' robots and scalers: not kept after the bench
+        worker.forget_prepared()  # the re-runs' robots and scalers: not kept after the bench
     return result
 
 

@@ -50,7 +50,6 @@ class Suite:
     scalers: tuple[str, ...]
     seeds: tuple[int, ...]
     overrides: dict[str, Any] = field(default_factory=dict)
-    raw: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     def with_scalers(self, names: Sequence[str]) -> "Suite":
         """The same suite with other scalers (checked as the suite's own are)."""
@@ -169,7 +168,7 @@ def parse_suite(file: Path | str, doc: Mapping[str, Any]) -> Suite:
     seeds = _seeds(file, table["seeds"])
     experiments = _experiments(file, table["experiments"], overrides)
     return Suite(file.resolve() if file.exists() else file, name, description, experiments, scalers, seeds,
-                 dict(overrides), dict(doc))
+                 dict(overrides))
 
 
 def _suite_file(ref: str | Path) -> Path:

@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from atls.config import ConfigError, Experiment, RunSpec, load_experiment, noise_spec, scaler_and_options
-from atls.noise import NoiseSpec
+from atls.noise import NoiseSpec, silent
 from atls.provenance import config_hash
 from atls.sweep.parameters import BY_NAME, GRID_ORDER, PARAMETERS
 
@@ -159,17 +159,13 @@ def _template(file: Path, experiment: Experiment, run_name: Any) -> RunSpec:
                           + ", ".join(r.name for r in experiment.runs)) from None
 
 
-def _silent(noise: NoiseSpec | None) -> bool:
-    return noise is None or (noise.q_pp == 0 and noise.qdot_pp == 0 and noise.nan_rate == 0)
-
-
 def _points(grids: list[dict[str, list]], base_noise: NoiseSpec | None) -> tuple[dict[str, Any], ...]:
     points: list[tuple[tuple[int, int, int], dict[str, Any]]] = []
     seen: set[str] = set()
     for gi, g in enumerate(grids):
         for ci, combo in enumerate(itertools.product(*(g[k] for k in GRID_ORDER))):
             p = dict(zip(GRID_ORDER, combo))
-            noiseless = _silent(base_noise) or p["noise_scale"] == 0.0
+            noiseless = silent(base_noise) or p["noise_scale"] == 0.0
             for rank, seed in enumerate(g["seeds"]):
                 q = dict(p, seed=None if noiseless else seed)
                 rid = run_id(q)
@@ -206,7 +202,7 @@ def parse_sweep(experiment: Experiment) -> Sweep:
                                  "scaler": [base.scaler], **{p.name: [p.default] for p in PARAMETERS}}
     main = _grid(file, table, "sweep", defaults)
     grids = [main] + [_grid(file, a, f"sweep.also[{i}]", main) for i, a in enumerate(also)]
-    if _silent(base_noise):
+    if silent(base_noise):
         for i, t in enumerate([table, *also]):
             prefix = "sweep" if i == 0 else f"sweep.also[{i - 1}]"
             for k in ("seeds", "noise_scale"):

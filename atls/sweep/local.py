@@ -49,7 +49,7 @@ def _forget_prepared() -> None:
 
     from atls.sweep import worker
 
-    worker._PREPARED.clear()
+    worker.forget_prepared()
     gc.collect()
 
 

@@ -18,7 +18,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import Iterable
 
 from atls.errors import ConfigError, OutputExists, UsageError
 from atls.outputs import write_json
@@ -132,16 +132,22 @@ class Progress:
 
 
 def run_points(backend: Backend, jobs: Jobs, points: list[dict], table: Path, by_id: dict[str, dict],
-               ordered: Callable[[], list[dict]], origin: dict, *, progress: bool = True, err=None,
+               grid: list[dict], origin: dict, *, progress: bool = True, err=None,
                write_every_s: float = 0.0, desc: str = "sweep") -> Progress:
     """Run ``points`` on ``backend``; each finished row goes into ``by_id`` and the table ``table``
-    (``ordered()`` gives the rows to write, ``origin`` the table's metadata) as runs finish.
+    (every row of ``by_id``, in the order of the points of ``grid``; ``origin`` is the table's
+    metadata) as runs finish.
 
     The table is rewritten after every finished run, except that rewriting takes at most 2 % of
     the time (a table of thousands of rows is rewritten every second or two) and at most every
     ``write_every_s``; it is always written at the end and when interrupted (Ctrl-C, SIGTERM),
     which returns with ``interrupted`` set instead of raising."""
     err = err or sys.stderr
+    order = {p["run_id"]: i for i, p in enumerate(grid)}
+
+    def ordered() -> list[dict]:
+        return sorted(by_id.values(), key=lambda r: (order.get(r["run_id"], len(order)), r["run_id"]))
+
     t0 = time.perf_counter()
     interrupted, new, failed_now = False, 0, 0
     last_write = write_cost = 0.0
@@ -191,15 +197,9 @@ def run_sweep(sweep: Sweep, out_root: Path | str = "runs", *, workers: int | Non
         already = sum(1 for p in sweep.points if p["run_id"] in by_id)
         print(f"sweep {sweep.experiment.name}: {len(sweep.points)} runs ({already} done before, {len(to_run)} to run "
               f"now) on {chosen.describe()}; table {table}", file=stream, flush=True)
-    order = {p["run_id"]: i for i, p in enumerate(sweep.points)}
-
-    def ordered() -> list[dict]:
-        return sorted(by_id.values(), key=lambda r: (order.get(r["run_id"], len(order)), r["run_id"]))
-
-    job = Job(sweep.experiment, sweep.base, sweep.base_noise, sweep.options, sweep.config_hash)
     origin = {"experiment": sweep.experiment.name, "config": str(sweep.experiment.source), **provenance(sweep.experiment)}
-    done = run_points(chosen, job, to_run, table, by_id, ordered, origin, progress=progress, err=err,
-                      write_every_s=write_every_s)
+    done = run_points(chosen, Job.of(sweep), to_run, table, by_id, list(sweep.points), origin, progress=progress,
+                      err=err, write_every_s=write_every_s)
     interrupted, new, wall = done.interrupted, done.new, done.wall_s
     rows = [by_id[p["run_id"]] for p in sweep.points if p["run_id"] in by_id]
     if interrupted:

@@ -32,7 +32,7 @@ from atls.noise import NoiseSpec
 from atls.sweep.parameters import GRID_ORDER, PARAMETERS, Variant
 
 __all__ = ["Job", "Jobs", "JOB_KEY", "as_jobs", "job_of", "execute", "execute_point", "execute_with_result",
-           "failed_row", "failed_point", "variant"]
+           "failed_row", "failed_point", "variant", "forget_prepared"]
 
 JOB_KEY = "experiment"
 """The key of a point that names its job in a mapping of jobs (and the column of its row)."""
@@ -50,6 +50,11 @@ class Job:
     figures: str | None = None
     """``module:attribute`` of ``figures(result, timed, prepared) -> dict``: columns added to the
     rows of the points flagged ``_figures`` (``None``: none)."""
+
+    @classmethod
+    def of(cls, sweep, figures: str | None = None) -> "Job":
+        """The job of a :class:`~atls.sweep.grid.Sweep`."""
+        return cls(sweep.experiment, sweep.base, sweep.base_noise, sweep.options, sweep.config_hash, figures)
 
 
 Jobs = Union[Job, Mapping[str, Job]]
@@ -75,6 +80,11 @@ def job_of(jobs: Jobs, p: dict[str, Any]) -> Job:
 
 _PREPARED: dict[tuple, Any] = {}
 """Per process: (config hash, values of the robot-changing parameters) -> Prepared."""
+
+
+def forget_prepared() -> None:
+    """Drop what this process prepared (robots, TOPP-RA profiles, look-ahead passes)."""
+    _PREPARED.clear()
 
 
 def _prepared(job: Job, experiment: Experiment, key: tuple):
@@ -159,17 +169,11 @@ def _run(job: Job, p: dict[str, Any], prepared, spec) -> tuple[Any, dict[str, An
 
     if not (job.figures and p.get("_figures")):
         return run_module.run(prepared, spec), {}
-    from atls.compare import TimedScaler
+    from atls.compare import timed_run
     from atls.registry import import_reference
 
-    timed: list[TimedScaler] = []
-
-    def wrap(scaler: Any) -> TimedScaler:
-        timed.append(TimedScaler(scaler))
-        return timed[-1]
-
-    result = run_module.run(prepared, spec, wrap=wrap)
-    return result, import_reference(job.figures)(result, timed[0], prepared)
+    result, timed = timed_run(prepared, spec)
+    return result, import_reference(job.figures)(result, timed, prepared)
 
 
 def execute_with_result(job: Job, p: dict[str, Any]) -> tuple[dict[str, Any], Any]:
