@@ -53,3 +53,27 @@ def test_staged_outputs_are_not_published_after_a_swallowed_interrupt(tmp_path):
     finally:
         interrupts.clear()
     assert not folder.exists()  # nothing published, the staging folder and the made folder gone
+
+
+class _SwallowingBackend:
+    """Yields two finished rows, with an interrupt swallowed between them."""
+
+    def rows(self, jobs, points):
+        yield {"run_id": points[0]["run_id"], "status": "ok", "e_max": 1.0}
+        assert _swallowed_interrupt() == [KeyboardInterrupt]
+        yield {"run_id": points[1]["run_id"], "status": "ok", "e_max": 2.0}
+
+
+def test_a_sweep_that_swallowed_an_interrupt_returns_interrupted_with_its_table(tmp_path):
+    from atls.sweep.runner import run_points
+    from atls.sweep.table import read_table
+
+    points = [{"run_id": "a"}, {"run_id": "b"}, {"run_id": "c"}]
+    table, by_id = tmp_path / "runs.parquet", {}
+    interrupts.clear()
+    try:
+        done = run_points(_SwallowingBackend(), None, points, table, by_id, points, {}, progress=False)
+    finally:
+        interrupts.clear()
+    assert done.interrupted and done.new == 2  # so run_sweep / run_bench publish no statistics or report
+    assert [r["run_id"] for r in read_table(table)] == ["a", "b"]  # what was done is kept

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable
 
+from atls import interrupts
 from atls.errors import ConfigError, OutputExists, UsageError
 from atls.outputs import write_json
 from atls.summary import json_safe
@@ -141,7 +142,9 @@ def run_points(backend: Backend, jobs: Jobs, points: list[dict], table: Path, by
     The table is rewritten after every finished run, except that rewriting takes at most 2 % of
     the time (a table of thousands of rows is rewritten every second or two) and at most every
     ``write_every_s``; it is always written at the end and when interrupted (Ctrl-C, SIGTERM),
-    which returns with ``interrupted`` set instead of raising."""
+    which returns with ``interrupted`` set instead of raising (also where the command's handler
+    recorded an interrupt whose exception Python swallowed, :mod:`atls.interrupts`: then the caller
+    publishes no statistics or report either)."""
     err = err or sys.stderr
     order = {p["run_id"]: i for i, p in enumerate(grid)}
 
@@ -171,6 +174,7 @@ def run_points(backend: Backend, jobs: Jobs, points: list[dict], table: Path, by
         bar.close()
         if new or not table.exists():
             write_table(table, ordered(), origin)
+    interrupted = interrupted or interrupts.requested()  # also one whose KeyboardInterrupt Python swallowed
     return Progress(new, failed_now, time.perf_counter() - t0, interrupted)
 
 
