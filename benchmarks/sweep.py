@@ -128,7 +128,8 @@ def measure(s: sw.Sweep, out: Path, backend: str, workers: int) -> tuple[float, 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=default_workers(), help="N (default: all cores)")
-    ap.add_argument("--seeds", type=int, default=10, help="seeds per cell (4 cells; default 10: 40 runs)")
+    ap.add_argument("--seeds", type=int, default=None,
+                    help="seeds per cell (4 cells; default 10: 40 runs; with --builds the paper sweep's first 5)")
     ap.add_argument("--duration", type=float, default=14.0, help="simulated seconds per run (default 14)")
     ap.add_argument("--backends", default="local,ray", help="comma-separated: local, ray (default both)")
     ap.add_argument("--repeat", type=int, default=1, help="measure each case this many times, keep the best")
@@ -136,7 +137,7 @@ def main() -> None:
     args = ap.parse_args()
     if args.builds:
         with tempfile.TemporaryDirectory() as d:
-            measure_builds(Path(d), args.seeds if args.seeds != 10 else 5, args.workers)
+            measure_builds(Path(d), args.seeds or 5, args.workers)
         return
     backends = [b for b in args.backends.split(",") if b]
     if "ray" in backends:
@@ -148,9 +149,10 @@ def main() -> None:
     n = args.workers
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        s = make_sweep(tmp, args.seeds, args.duration)
+        seeds = args.seeds or 10
+        s = make_sweep(tmp, seeds, args.duration)
         print(f"sweep: {len(s.points)} runs of {args.duration:g} s simulated (paper experiment; none, atls; "
-              f"noise x1, x2; {args.seeds} seeds); {os.cpu_count()} CPUs, {default_workers()} usable")
+              f"noise x1, x2; {seeds} seeds); {os.cpu_count()} CPUs, {default_workers()} usable")
         print(f"before: {load_average()}")
         rates: dict[tuple[str, int], float] = {}
         # interleaved (local 1, ray 1, local N, ray N), so that the pairs compared run close in time;
