@@ -49,7 +49,6 @@ typedef struct {
     PyObject_HEAD
     Py_buffer arr[NARR];
     int have[NARR];
-    PyObject *q_obj, *qdot_obj; /* the registered measurement arrays (the fast path of bounds) */
     PyTypeObject *bounds_type;
     Py_ssize_t n, nu, n_samples, width, k;
     Py_ssize_t col[NCOL];
@@ -70,8 +69,6 @@ static void Kernel_dealloc(Kernel *s)
     for (i = 0; i < NARR; i++)
         if (s->have[i])
             PyBuffer_Release(&s->arr[i]);
-    Py_XDECREF(s->q_obj);
-    Py_XDECREF(s->qdot_obj);
     Py_XDECREF(s->bounds_type);
     PyMem_Free(s->vec);
     PyMem_Free(s->joint);
@@ -259,8 +256,6 @@ static int Kernel_init(Kernel *s, PyObject *args, PyObject *kwds)
     if (set_actuators(s, joint, gear) < 0 || set_columns(s, columns) < 0)
         return -1;
     s->saturate = saturate;
-    s->q_obj = Py_NewRef(o[A_Q]);
-    s->qdot_obj = Py_NewRef(o[A_QDOT]);
     s->bounds_type = (PyTypeObject *)Py_NewRef(btype);
     s->k = 0;
     s->t = t0;
@@ -331,46 +326,49 @@ static int as_double(PyObject *o, double *out)
     return !(*out == -1.0 && PyErr_Occurred());
 }
 
+/* eqs. (3)-(4) from g = [Gamma, Gamma', Gamma'']: v = Gamma' xdot (where v is not NULL) and
+   a = Gamma'' xdot^2, plus Gamma' xddot where with_xddot (without it: the RNEA input of (11));
+   the operations in the order of atls.paths.joint_reference */
+static void joint_reference(const double *g, Py_ssize_t n, double xdot, double xddot, int with_xddot, double *v,
+                            double *a)
+{
+    const double *g1 = g + n, *g2 = g + 2 * n, xx = xdot * xdot;
+    Py_ssize_t i;
+    for (i = 0; i < n; i++) {
+        if (v != NULL)
+            v[i] = g1[i] * xdot;
+        a[i] = g2[i] * xx;
+        if (with_xddot)
+            a[i] = a[i] + g1[i] * xddot;
+    }
+}
+
 /* pre(xdot): v = Gamma' xdot, a = Gamma'' xdot^2 (the RNEA inputs of (10)-(11)) */
 static PyObject *Kernel_pre(Kernel *s, PyObject *arg)
 {
-    const Py_ssize_t n = s->n;
-    const double *g1 = D(s, A_G) + n, *g2 = D(s, A_G) + 2 * n;
-    double *v = D(s, A_V), *a = D(s, A_A), xdot, xx;
-    Py_ssize_t i;
+    double xdot;
     if (!as_double(arg, &xdot))
         return NULL;
-    xx = xdot * xdot;
-    for (i = 0; i < n; i++) {
-        v[i] = g1[i] * xdot;
-        a[i] = g2[i] * xx;
-    }
+    joint_reference(D(s, A_G), s->n, xdot, 0.0, 0, D(s, A_V), D(s, A_A));
     Py_RETURN_NONE;
 }
 
 /* reference(xdot, xddot): qdot_d = Gamma' xdot (3) into v, qddot_d = Gamma'' xdot^2 + Gamma' xddot (4) into a */
 static PyObject *Kernel_reference(Kernel *s, PyObject *const *args, Py_ssize_t nargs)
 {
-    const Py_ssize_t n = s->n;
-    const double *g1 = D(s, A_G) + n, *g2 = D(s, A_G) + 2 * n;
-    double *v = D(s, A_V), *a = D(s, A_A), xdot, xddot, xx;
-    Py_ssize_t i;
+    double xdot, xddot;
     if (nargs != 2) {
         PyErr_SetString(PyExc_TypeError, "reference(xdot, xddot)");
         return NULL;
     }
     if (!as_double(args[0], &xdot) || !as_double(args[1], &xddot))
         return NULL;
-    xx = xdot * xdot;
-    for (i = 0; i < n; i++) {
-        v[i] = g1[i] * xdot;
-        a[i] = g2[i] * xx;
-        a[i] = a[i] + g1[i] * xddot;
-    }
+    joint_reference(D(s, A_G), s->n, xdot, xddot, 1, D(s, A_V), D(s, A_A));
     Py_RETURN_NONE;
 }
 
-/* a vector argument: the registered array itself (no copy), or a C-contiguous float64 of n values */
+/* a vector argument: the registered array itself (the exporter its buffer holds; no copy), or a
+   C-contiguous float64 of n values */
 static const double *vector_arg(PyObject *obj, PyObject *registered, const double *buf, Py_buffer *view,
                                 int *held, Py_ssize_t n, const char *name)
 {
@@ -476,8 +474,8 @@ static PyObject *Kernel_bounds(Kernel *s, PyObject *const *args, Py_ssize_t narg
     }
     h = vector_arg(args[0], NULL, NULL, &view[0], &held[0], n, "h");
     rn = h == NULL ? NULL : vector_arg(args[1], NULL, NULL, &view[1], &held[1], n, "rnea");
-    q = rn == NULL ? NULL : vector_arg(args[2], s->q_obj, D(s, A_Q), &view[2], &held[2], n, "q");
-    qdot = q == NULL ? NULL : vector_arg(args[3], s->qdot_obj, D(s, A_QDOT), &view[3], &held[3], n, "qdot");
+    q = rn == NULL ? NULL : vector_arg(args[2], s->arr[A_Q].obj, D(s, A_Q), &view[2], &held[2], n, "q");
+    qdot = q == NULL ? NULL : vector_arg(args[3], s->arr[A_QDOT].obj, D(s, A_QDOT), &view[3], &held[3], n, "qdot");
     if (qdot != NULL) {
         for (j = 0; j < n; j++) {
             double e;
@@ -590,21 +588,17 @@ static double *current_row(Kernel *s)
 static PyObject *Kernel_finish(Kernel *s, PyObject *ps)
 {
     const Py_ssize_t n = s->n;
-    const double *g1 = D(s, A_G) + n, *g2 = D(s, A_G) + 2 * n, *b1 = D(s, A_B1), *b2 = D(s, A_B2);
-    double *row = current_row(s), *qdd, *tc, xx;
+    const double *b1 = D(s, A_B1), *b2 = D(s, A_B2);
+    double *row = current_row(s), *tc;
     Fields f;
     Py_ssize_t i;
 
     if (row == NULL || read_sample(ps, &f) < 0)
         return NULL;
-    qdd = row + s->col[V_QDDD];
+    joint_reference(D(s, A_G), n, f.xdot, f.xddot, 1, NULL, row + s->col[V_QDDD]); /* eq. (4) */
     tc = row + s->col[V_TC];
-    xx = f.xdot * f.xdot;
-    for (i = 0; i < n; i++) {
-        double a = g2[i] * xx;
-        qdd[i] = a + g1[i] * f.xddot; /* eq. (4) */
+    for (i = 0; i < n; i++)
         tc[i] = b1[i] * f.xddot + b2[i]; /* eq. (9) */
-    }
     apply_and_log(s, &f, row);
     Py_RETURN_NONE;
 }

@@ -163,10 +163,15 @@ class LeanCycle:
 
 
 class _CheckDynamics:
-    """What :class:`ComputedTorque` reads of a dynamics model outside ``command``: the friction."""
+    """The dynamics model :class:`ComputedTorque` sees in the check: the friction, and ``tau`` as
+    :meth:`atls.robots.InverseDynamics.tau` with the RNEA's value ``rn`` given."""
 
     def __init__(self, friction: np.ndarray) -> None:
         self.friction = friction
+        self.rn = np.zeros_like(friction)
+
+    def tau(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        return self.rn + self.friction * v
 
 
 class _Check:
@@ -220,17 +225,16 @@ class _Check:
                 or np.array(b).tobytes() != np.array(want).tobytes():
             return "the KBE's b2 (11) or bounds (12)-(15)"
         ps = PathSample(0.1 * k, xdot, xddot, 0.2, 0.3, b, k == 2, None)
-        qdd = g[2] * (xdot * xdot)  # atls.paths.joint_reference and atls.control.ComputedTorque
+        qdd = g[2] * (xdot * xdot)  # atls.paths.joint_reference's (4)
         qdd += g[1] * xddot
         if k % 2:
             kernel.finish(ps)
-            tc = h * xddot + w2
+            tc = ComputedTorque.command_from_terms(h, w2, xddot)
         else:
             kernel.reference(xdot, xddot)
             kernel.finish_command(ps, rn)
-            tc = rn + self.ctl.dynamics.friction * (g[1] * xdot)
-            tc += self.ctl.kp * (g[0] - q)
-            tc += self.ctl.kv * (g[1] * xdot - qdot)
+            self.ctl.dynamics.rn = rn
+            tc = self.ctl.command(np.stack([g[0], g[1] * xdot, qdd]), q, qdot)
         tau = self.ctl.saturated(tc)
         row = log.table[k]
         scalars = np.array([t, 0.2, 0.3, 0.1 * k, xdot, xddot, *b, 1.0 if k == 2 else 0.0])
