@@ -13,7 +13,10 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib
 import math
+import os
+import signal
 import sys
 import threading
 import warnings
@@ -162,11 +165,17 @@ def _cmd_list(args) -> int:
 
 def _lazy(module: str):
     def call(args) -> int:
-        import importlib
-
         return importlib.import_module(module).command(args)
 
     return call
+
+
+def _module_parser(sub, name: str, module: str, help_text: str) -> None:
+    """Subcommand ``name`` whose parser and command live in ``module`` (``configure_parser``,
+    ``command``; the command's own imports load only when it runs)."""
+    p = sub.add_parser(name, help=help_text)
+    importlib.import_module(module).configure_parser(p)
+    p.set_defaults(func=_lazy(module))
 
 
 def _exit_statuses() -> str:
@@ -228,16 +237,9 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _run_parser(sub)
     _compare_parser(sub)
-    from atls.sweep.command import configure_parser
-
-    s = sub.add_parser("sweep", help="Monte-Carlo and parameter sweeps of an experiment")
-    configure_parser(s)
-    s.set_defaults(func=_lazy("atls.sweep.command"))
-    from atls.bench.command import configure_parser as configure_bench
-
-    b = sub.add_parser("bench", help="the whole benchmark: a suite of experiments x scalers, one report")
-    configure_bench(b)
-    b.set_defaults(func=_lazy("atls.bench.command"))
+    _module_parser(sub, "sweep", "atls.sweep.command", "Monte-Carlo and parameter sweeps of an experiment")
+    _module_parser(sub, "bench", "atls.bench.command",
+                   "the whole benchmark: a suite of experiments x scalers, one report")
     _demo_parser(sub)
     lst = sub.add_parser("list", help="list the built-in experiments and models, the scalers and the kinds",
                          description="What this installation offers: built-in experiments and models, every "
@@ -261,8 +263,6 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    import signal
-
     shown, warnings.showwarning = warnings.showwarning, _show_warning
 
     args = _parser().parse_args(argv)
@@ -281,8 +281,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"atls: interrupted ({args.command}); nothing of the unfinished work was kept", file=sys.stderr)
         return EXIT_INTERRUPTED
     except BrokenPipeError:  # `atls ... | head`: the reader is gone; say nothing more
-        import os
-
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_OK
     finally:
@@ -298,8 +296,6 @@ def entry() -> None:
     process ends at once."""
     code = main()
     if code == EXIT_INTERRUPTED:
-        import os
-
         for stream in (sys.stdout, sys.stderr):
             with contextlib.suppress(Exception):
                 stream.flush()

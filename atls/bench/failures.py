@@ -29,9 +29,7 @@ def _at(t: Any, x: Any, x_unit: str) -> str:
     return f"t = {t:.3f} s{where}"
 
 
-def _velocity(row: dict, xu: str) -> str | None:
-    if (rules.num(row.get("velocity_bound_left_s")) or 0.0) <= 0:
-        return None
+def _velocity(row: dict, xu: str) -> str:
     rate = "1/s" if xu == "1" else f"{xu}/s"
     text = (f"left the velocity bound xdot+(x) for {row['velocity_bound_left_s']:.3g} s, first at "
             f"{_at(row.get('velocity_bound_left_first_t'), row.get('velocity_bound_left_first_x'), xu)}")
@@ -42,9 +40,7 @@ def _velocity(row: dict, xu: str) -> str | None:
     return text
 
 
-def _torque(row: dict, info) -> str | None:
-    if (rules.num(row.get("torque_cross_s")) or 0.0) <= 0:
-        return None
+def _torque(row: dict, info) -> str:
     xu = info.units["x"]
     text = (f"the torque command (8) went beyond its bound (6) by more than {rules.TORQUE_CROSS_TOL:.0%} for "
             f"{row['torque_cross_s']:.3g} s, first at {_at(row.get('torque_cross_first_t'), row.get('torque_cross_first_x'), xu)}")
@@ -68,10 +64,12 @@ def _infeasible(row: dict) -> str | None:
 
 
 def _lost(entry: dict, info) -> str | None:
+    if not entry["path_lost"]:
+        return None
     if not entry["completed"]:
         return f"did not reach the end of the path within the experiment's {info.duration:g} s"
     e = rules.num(entry.get("e_max"))
-    if e is None or e <= info.threshold:
+    if e is None:  # an ok run's e_max is finite (atls.sweep.worker)
         return None
     q = info.units["q"]
     return (f"lost the path: e_max {e:.3g} {q}, above the threshold {info.threshold:.3g} {q} "
@@ -97,5 +95,6 @@ def explain(entry: dict[str, Any], nominal: dict | None, noisy: list[dict], info
         return ["the noise-free run is missing from the table"] + _noisy(entry, noisy, info)
     if nominal.get("status") != "ok":
         return [f"the noise-free run failed: {nominal.get('error')}"] + _noisy(entry, noisy, info)
-    out = [_lost(entry, info), _velocity(nominal, info.units["x"]), _torque(nominal, info), _infeasible(nominal)]
+    out = [_lost(entry, info), entry["velocity_left"] and _velocity(nominal, info.units["x"]),
+           entry["torque_crossed"] and _torque(nominal, info), _infeasible(nominal)]
     return [s for s in out if s] + _noisy(entry, noisy, info)

@@ -24,7 +24,7 @@ from atls.sweep.worker import JOB_KEY
 if TYPE_CHECKING:
     import pandas as pd
 
-__all__ = ["ExperimentInfo", "Leaderboard", "build_leaderboard", "COLUMNS", "best_values"]
+__all__ = ["ExperimentInfo", "Leaderboard", "build_leaderboard", "COLUMNS", "best_values", "best_pool", "contends"]
 
 
 @dataclass
@@ -119,14 +119,24 @@ def _rank_experiment(entries: list[dict[str, Any]]) -> None:
         e["rank"] = rank
 
 
+def best_pool(entries: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The entries of one experiment whose values compete for the best: those that held the path
+    (all that ran, where none did)."""
+    return [e for e in entries if e["tier"] < 2] or [e for e in entries if e["tier"] < 3]
+
+
+def contends(entry: dict[str, Any], name: str) -> bool:
+    """Whether ``entry``'s value of column ``name`` competes: TOPP-RA's own ratio to itself does not."""
+    return not (name == "t_over_toppra" and entry["scaler"] == "toppra")
+
+
 def best_values(entries: Sequence[dict[str, Any]]) -> dict[str, float]:
-    """The best (smallest) value of each of :data:`COLUMNS` among ``entries`` (one experiment's) that
-    held the path (all that ran, where none did); TOPP-RA's own ratio to itself is left out of
-    ``t_over_toppra``."""
+    """The best (smallest) value of each of :data:`COLUMNS` among the :func:`best_pool` of ``entries``
+    (one experiment's), where it :func:`contends`."""
     best = {}
-    held = [e for e in entries if e["tier"] < 2] or [e for e in entries if e["tier"] < 3]
+    held = best_pool(entries)
     for name, _, _ in COLUMNS:
-        vals = [rules.num(e.get(name)) for e in held if not (name == "t_over_toppra" and e["scaler"] == "toppra")]
+        vals = [rules.num(e.get(name)) for e in held if contends(e, name)]
         vals = [v for v in vals if v is not None]
         if vals:
             best[name] = min(vals)
@@ -160,8 +170,12 @@ class Leaderboard:
         """The entries as a pandas DataFrame, one row per (experiment, scaler), by experiment and rank."""
         import pandas as pd
 
-        rows = [dict(e, failures="; ".join(e["failures"])) for x in self.experiments for e in self.experiment(x.name)]
-        return pd.DataFrame(rows)
+        return pd.DataFrame(self.rows())
+
+    def rows(self) -> list[dict[str, Any]]:
+        """The entries as flat rows (one per experiment and scaler, by experiment and rank; the
+        failures joined by "; "): the rows of :meth:`frame` and of ``leaderboard.parquet``."""
+        return [dict(e, failures="; ".join(e["failures"])) for x in self.experiments for e in self.experiment(x.name)]
 
     def ranking_frame(self) -> "pd.DataFrame":
         """The suite's ranking as a pandas DataFrame (rank, scaler, mean rank, clean, rank per experiment)."""

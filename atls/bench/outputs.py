@@ -59,20 +59,12 @@ def open_table(out_dir: Path, suite, jobs: dict, force: bool, resume: bool) -> t
     return table, kept
 
 
-def _parquet_entries(leaderboard) -> list[dict[str, Any]]:
-    rows = []
-    for x in leaderboard.experiments:
-        for e in leaderboard.experiment(x.name):
-            rows.append({k: ("; ".join(v) if k == "failures" else v) for k, v in e.items()})
-    return rows
-
-
 def write_report_files(stage: Path, leaderboard, html: str, summary: dict[str, Any]) -> list[Path]:
     """``leaderboard.json``, ``leaderboard.parquet``, ``report.html`` and (last) ``summary.json`` into
     ``stage`` (the recordings are written before, by the caller)."""
     doc = leaderboard.as_json()
     write_json(stage / "leaderboard.json", doc)
-    write_table(stage / "leaderboard.parquet", _parquet_entries(leaderboard),
+    write_table(stage / "leaderboard.parquet", leaderboard.rows(),
                 {"suite": leaderboard.suite, "rule": doc["rule"], "path_lost": doc["path_lost"],
                  "ranking": doc["ranking"]})
     with atomic_path(stage / "report.html") as tmp:

@@ -16,7 +16,7 @@ import math
 from typing import Any, Sequence
 
 from atls.bench import rules
-from atls.bench.leaderboard import ExperimentInfo, Leaderboard, best_values
+from atls.bench.leaderboard import ExperimentInfo, Leaderboard, best_pool, best_values, contends
 
 __all__ = ["render_report", "CSS"]
 
@@ -57,11 +57,10 @@ def _fmt(v: Any, spec: str = ".3g") -> str:
     return format(v, spec)
 
 
-def _cell(e: dict, key: str, best: dict[str, float], spec: str = ".3g", held: bool = True) -> str:
+def _cell(e: dict, key: str, best: dict[str, float], spec: str = ".3g", in_pool: bool = True) -> str:
     v = e.get(key)
     text = _fmt(v, spec)
-    if v is not None and key in best and e["tier"] < (2 if held else 3) and v == best[key] and not (
-            key == "t_over_toppra" and e["scaler"] == "toppra"):
+    if v is not None and in_pool and contends(e, key) and v == best.get(key):
         return f'<b class="best">{text}</b>'
     return text
 
@@ -76,7 +75,7 @@ _ROW_CLASS = {0: "clean", 1: "crossed", 2: "lost", 3: "failed"}
 def _board(info: ExperimentInfo, entries: Sequence[dict]) -> str:
     u = info.units
     best = best_values(entries)
-    held = any(e["tier"] < 2 for e in entries)
+    pool = {id(e) for e in best_pool(entries)}
     head = ("rank", "scaler", "verdict", f"e_max<br>[{u['q']}]", f"e_max, seeds<br>median / worst [{u['q']}]",
             f"e_max meas., seeds<br>median / worst [{u['q']}]", "t / t<sub>TOPP-RA</sub>",
             "t<sub>complete</sub><br>[s]", "delay<br>[s]", "τ sat<br>[s]", "q̇ sat<br>[s]", f"τ excess<br>[{u['tau']}] (rel.)",
@@ -84,7 +83,7 @@ def _board(info: ExperimentInfo, entries: Sequence[dict]) -> str:
     out = ['<div class="scroll"><table class="board" id="board-' + _e(info.name) + '"><tr>'
            + "".join(f'<th class="{"l" if i in (1, 2) else ""}">{h}</th>' for i, h in enumerate(head)) + "</tr>"]
     for e in entries:
-        c = lambda k, spec=".3g": _cell(e, k, best, spec, held)  # noqa: E731
+        c = lambda k, spec=".3g": _cell(e, k, best, spec, id(e) in pool)  # noqa: E731
         cells = [str(e["rank"]), _e(e["scaler"]), _e(e["verdict"]), c("e_max"),
                  f"{c('e_max_median')} / {c('e_max_worst')}",
                  f"{c('e_max_measured_median')} / {c('e_max_measured_worst')}", c("t_over_toppra", ".3f"),

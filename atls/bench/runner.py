@@ -66,7 +66,7 @@ def _load() -> tuple[float, float, float] | None:
         return None
 
 
-def _info(plan: Plan, prepared, name: str, rerun: Replay | None) -> ExperimentInfo:
+def _info(plan: Plan, prepared, name: str, rerun: Replay, recording: bool) -> ExperimentInfo:
     from atls.units import units_of
 
     sweep = plan.sweeps[name]
@@ -77,8 +77,8 @@ def _info(plan: Plan, prepared, name: str, rerun: Replay | None) -> ExperimentIn
              f"{len(plan.suite.seeds)} seeds" if plan.noisy(name) and n is not None else None)
     return ExperimentInfo(name, e.description, str(e.source), sweep.config_hash,
                           {"q": u.q, "qdot": u.qdot, "tau": u.tau, "x": u.x}, path_size(prepared.path), noise,
-                          e.duration, prepared.timelaw.t_end, f"{name}.rrd" if rerun and rerun.results else None,
-                          rerun.reproduced if rerun else None, list(rerun.mismatches) if rerun else [])
+                          e.duration, prepared.timelaw.t_end, f"{name}.rrd" if recording and rerun.results else None,
+                          rerun.reproduced, list(rerun.mismatches))
 
 
 def _figures(lb: Leaderboard, reruns: dict[str, Replay], prepared: dict) -> dict[str, tuple[bytes, bytes]]:
@@ -92,14 +92,12 @@ def _figures(lb: Leaderboard, reruns: dict[str, Replay], prepared: dict) -> dict
         sm = bench_figures.small_multiples(rr.results, rr.scalers, [colors[s] for s in rr.scalers],
                                            prepared[x.name], [entries[s]["verdict"] for s in rr.scalers])
         ents = list(entries.values())
-        has_ref = any(e.get("t_over_toppra") is not None for e in ents)
-        if not has_ref:  # no TOPP-RA in the suite: completion time over the end of r
-            for e in ents:
-                e["_t_over_r"] = e["t_complete"] / x.r_t_end if e["t_complete"] and x.r_t_end > 0 else None
-        sc = bench_figures.scatter(ents, colors, x.threshold, x.units["q"],
-                                   *(() if has_ref else ("_t_over_r", "completion time / end of r")))
-        for e in ents:
-            e.pop("_t_over_r", None)
+        if any(e.get("t_over_toppra") is not None for e in ents):
+            sc = bench_figures.scatter(ents, colors, x.threshold, x.units["q"])
+        else:  # no TOPP-RA in the suite: completion time over the end of r, on copies of the entries
+            ents = [dict(e, _t_over_r=e["t_complete"] / x.r_t_end if e["t_complete"] and x.r_t_end > 0 else None)
+                    for e in ents]
+            sc = bench_figures.scatter(ents, colors, x.threshold, x.units["q"], "_t_over_r", "completion time / end of r")
         out[x.name] = (sm, sc)
     return out
 
@@ -123,10 +121,7 @@ def _publish(plan: Plan, prepared: dict, by_id: dict, out_dir: Path, meta: dict[
             if not rr.reproduced:
                 print(f"atls: warning: {e.name}: the re-runs differ from the table: {'; '.join(rr.mismatches)}",
                       file=sys.stderr)
-        infos = {e.name: _info(plan, prepared[e.name], e.name, reruns[e.name]) for e in suite.experiments}
-        if not recording:
-            for i in infos.values():
-                i.rrd = None
+        infos = {e.name: _info(plan, prepared[e.name], e.name, reruns[e.name], recording) for e in suite.experiments}
         lb = build_leaderboard(plan, by_id, infos, meta)
         html = render_report(lb, _figures(lb, reruns, prepared), meta)
         summary = {**meta, "kind": "bench", "suite": suite.name, "ranking": lb.ranking,

@@ -10,13 +10,25 @@
 * :mod:`atls.sweep.runner` the sweep itself; :mod:`atls.sweep.command` ``atls sweep``.
 """
 
-from atls.sweep.grid import KEYS, Sweep, load_sweep, parse_sweep, run_id
-from atls.sweep.parameters import GRID_ORDER, PARAMETERS, Parameter
-from atls.sweep.runner import SweepResult, run_sweep
-from atls.sweep.stats import compute_stats, format_stats
-from atls.sweep.table import TIMING_COLUMNS, read_table, write_table
-from atls.sweep.worker import Job, execute
+from __future__ import annotations
 
-__all__ = ["KEYS", "Sweep", "load_sweep", "parse_sweep", "run_id", "GRID_ORDER", "PARAMETERS", "Parameter",
-           "SweepResult", "run_sweep", "compute_stats", "format_stats", "TIMING_COLUMNS", "read_table",
-           "write_table", "Job", "execute"]
+import importlib
+from typing import Any
+
+_WHERE = {
+    "KEYS": "grid", "Sweep": "grid", "load_sweep": "grid", "parse_sweep": "grid", "run_id": "grid",
+    "GRID_ORDER": "parameters", "PARAMETERS": "parameters", "Parameter": "parameters",
+    "SweepResult": "runner", "run_sweep": "runner", "compute_stats": "stats", "format_stats": "stats",
+    "TIMING_COLUMNS": "table", "read_table": "table", "write_table": "table", "Job": "worker", "execute": "worker",
+    "RAY_INSTALL": "raycluster",
+}
+"""Where each public name lives (imported on first use: the command line's parser, which reads
+``atls.sweep.command``, does not load pyarrow and the backends)."""
+
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _WHERE:
+        raise AttributeError(f"module 'atls.sweep' has no attribute {name!r}")
+    return getattr(importlib.import_module(f"atls.sweep.{_WHERE[name]}"), name)
