@@ -143,3 +143,21 @@ def test_disk_full_is_one_line_naming_the_file(tmp_path, small_disk):
     assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
     assert "short.rrd" in lines[0] and "No space left on device" in lines[0], lines[0]
     assert leftovers(small_disk) == []  # nothing half-written, no staging folder
+
+
+@pytest.mark.slow
+def test_ctrl_c_during_a_sweep_keeps_its_table_and_publishes_no_statistics(tmp_path):
+    proc = start(["sweep", "paper_cartesian_sweep", "--seeds", "2", "--out", "sw", "--no-progress"], tmp_path)
+    folder = tmp_path / "sw" / "paper_cartesian_sweep"
+    wait_for((folder / "runs.parquet").exists, what="the table of the first finished run")
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted: " in err and "`--resume` runs the rest" in err
+    # the workers' pool is joined before the process ends: no semaphores left for the resource tracker
+    assert "Traceback" not in err and "leaked" not in err, err
+    assert leftovers(folder) == ["runs.parquet"]  # no stats.json, no plots
+
+    import pyarrow.parquet as pq
+
+    assert 1 <= pq.read_table(folder / "runs.parquet").num_rows < 84

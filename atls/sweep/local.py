@@ -132,6 +132,6 @@ class LocalBackend:
             for proc in set(mp.active_children()) - before:
                 with contextlib.suppress(Exception):
                     proc.terminate()
-            pool.shutdown(wait=False, cancel_futures=True)
+            pool.shutdown(wait=True, cancel_futures=True)  # joined: its queues' semaphores are released
             raise
         pool.shutdown(wait=True, cancel_futures=True)
