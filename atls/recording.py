@@ -35,13 +35,14 @@ The two line strips in the plane start at the same point, where their labels wou
 top of each other: they are hidden (``show_labels=False``; the view's title says the colours).
 
 Every time series is on the ``time`` timeline (a duration, the log's sample time) and
-is sent with ``send_columns``: one call per entity.  The file is written to a
-temporary name beside ``rrd_path``, flushed and closed, and only then moved into place.
+is sent with ``send_columns``: one call per entity.  Rerun encodes the recording into
+memory (a few MB); atls then writes the bytes itself, to a temporary name beside
+``rrd_path``, and only then moves the file into place.  Rerun's own file sink is not
+used: on a full disk it blocks for ever instead of failing, and signals cannot stop it.
 """
 
 from __future__ import annotations
 
-import contextlib
 import uuid
 import warnings
 from dataclasses import dataclass
@@ -50,8 +51,8 @@ from typing import Callable, Iterable, Sequence
 
 import os
 
-# Rerun's own logger would print a write failure as several coloured lines; atls reports it
-# as one WriteError naming the file (set RUST_LOG to see Rerun's messages).
+# Rerun's own logger prints its complaints as several coloured lines; atls reports what goes
+# wrong itself, in one line (set RUST_LOG to see Rerun's messages).
 os.environ.setdefault("RUST_LOG", "off")
 
 import mujoco  # noqa: E402
@@ -62,7 +63,6 @@ from rerun.error_utils import RerunWarning  # noqa: E402
 
 from atls.blueprint import ERROR_LOG10, JOINT_COLORS, NOMINAL_R, TIMELINE, build_blueprint, joint_color_key, rgb
 from atls.display import display_clip, has_bounds
-from atls.errors import WriteError, last_line
 from atls.robot_view import body_entities, body_poses, log_robot_geometry, moving_bodies, site_positions, tool_site, visual_model
 from atls.metrics import TORQUE_TOL
 from atls.outputs import atomic_path
@@ -382,16 +382,6 @@ def _blueprint(results: Sequence, setup, with_plane: bool) -> rrb.Blueprint:
 # --- the experiment ---------------------------------------------------------------------
 
 
-def _write_failure(tmp: Path, exc: Exception) -> str:
-    """Why Rerun could not write ``tmp``, in words: a full disk when there is no room left."""
-    import shutil
-
-    with contextlib.suppress(OSError):
-        if shutil.disk_usage(tmp.parent).free < 1 << 20:
-            return "No space left on device"
-    return f"the recording could not be written ({last_line(exc)})"
-
-
 def record_experiment(rrd_path: str | Path, experiment_name: str, results: Sequence, setup, *,
                       plane: PlaneProjection | None | str = "joints") -> None:
     """Write every run of ``results`` into one ``.rrd`` file at ``rrd_path``, atomically.
@@ -413,21 +403,30 @@ def record_experiment(rrd_path: str | Path, experiment_name: str, results: Seque
                              default_enabled=True)
     if not rr.is_enabled(rec):
         raise RuntimeError("Rerun logging is disabled (is the RERUN environment variable set to off?)")
-    with atomic_path(rrd_path) as tmp, warnings.catch_warnings():
-        # Rerun reports bad input as a warning and logs nothing: make it an error, so
-        # that a recording with missing data never replaces a good file.
-        warnings.simplefilter("error", RerunWarning)
-        try:
-            rec.save(tmp, default_blueprint=_blueprint(results, setup, proj is not None))
-            rec.send_recording_name(experiment_name)
-            for result in results:
-                _record_run(rec, result, setup, proj)
-            if len(results) > 1:
-                _record_nominal_r(rec, results[0])
-            rec.flush()
-        except RuntimeError as exc:  # Rerun's file writer stops on a write error ("shut down prematurely")
-            raise WriteError(rrd_path, _write_failure(tmp, exc)) from None
-        finally:
-            rec.disconnect()
-        if not tmp.stat().st_size:
-            raise RuntimeError(f"Rerun wrote nothing to {tmp}")
+    with atomic_path(rrd_path) as tmp:  # a full disk is an OSError here: atomic_path makes it a WriteError
+        with warnings.catch_warnings():
+            # Rerun reports bad input as a warning and logs nothing: make it an error, so
+            # that a recording with missing data never replaces a good file.
+            warnings.simplefilter("error", RerunWarning)
+            data = _encode(rec, results, setup, proj, experiment_name)
+        if not data:
+            raise RuntimeError(f"Rerun encoded nothing for {rrd_path}")
+        with open(tmp, "wb") as f:
+            f.write(data)
+
+
+def _encode(rec: rr.RecordingStream, results: Sequence, setup, proj: PlaneProjection | None,
+            experiment_name: str) -> bytes:
+    """The whole recording as the bytes of an ``.rrd`` file, the default blueprint included
+    (as :meth:`rerun.RecordingStream.save` stores it: the default, not made active)."""
+    memory = rec.memory_recording()
+    try:
+        rec.send_blueprint(_blueprint(results, setup, proj is not None), make_active=False, make_default=True)
+        rec.send_recording_name(experiment_name)
+        for result in results:
+            _record_run(rec, result, setup, proj)
+        if len(results) > 1:
+            _record_nominal_r(rec, results[0])
+        return memory.drain_as_bytes()
+    finally:
+        rec.disconnect()

@@ -17,7 +17,7 @@ import contextlib
 from pathlib import Path
 from typing import Any
 
-from atls.errors import ConfigError, OutputExists
+from atls.errors import ConfigError, OutputExists, WriteError
 from atls.outputs import MARKER, atomic_path, write_json
 from atls.sweep.table import TABLE_NAME, read_table, write_table
 from atls.sweep.worker import JOB_KEY
@@ -55,7 +55,10 @@ def open_table(out_dir: Path, suite, jobs: dict, force: bool, resume: bool) -> t
     for p in sorted(gone, key=lambda p: p.name != MARKER):  # the marker first: no half-removed report
         with contextlib.suppress(FileNotFoundError):
             p.unlink()
-    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise WriteError(out_dir, exc.strerror or str(exc)) from None
     return table, kept
 
 
