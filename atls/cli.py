@@ -53,23 +53,36 @@ def run_experiment(prepared, out_root: Path, force: bool, *, figures: bool = Tru
     """Run every run of one prepared experiment, print its table, write its outputs (together, at the
     end: an interrupted run leaves none); return the summary."""
     from atls.outputs import run_output_names, staged, write_run_outputs
-    from atls.run import run_all
-    from atls.summary import experiment_header, summary_row
+    from atls.run import RunResult, run_each, run_warnings
+    from atls.summary import error_row, experiment_header, summary_row
     from atls.units import units_of
 
     stream = stream or sys.stdout
     e = prepared.experiment
     folder = out_root / e.name
     names = run_output_names(e)
+    # every run before the staging folder is made: a scaler that ends the process (os._exit) leaves nothing
+    outcomes = run_each(prepared, progress=lambda spec: print(f"  running {e.name}/{spec.name} ({spec.scaler}) ...",
+                                                              file=stream, flush=True))
+    results = [r for r in outcomes if isinstance(r, RunResult)]
+    rows = [summary_row(r) if isinstance(r, RunResult) else error_row(r.spec, r.error) for r in outcomes]
+    for r in outcomes:
+        if not isinstance(r, RunResult):
+            print(f"  {e.name}/{r.spec.name} failed: {r.error}", file=stream)
+    print(format_run_table(e.name, rows, units_of(prepared.robot, prepared.path)), file=stream)
+    for r in results:
+        for w in run_warnings(r, prepared):
+            warnings.warn(w, stacklevel=2)
+    summary = {**experiment_header(e, prepared.robot), "runs": rows}
     with staged(folder, names, force) as stage:
-        results = run_all(prepared, progress=lambda spec: print(f"  running {e.name}/{spec.name} ({spec.scaler}) ...",
-                                                                file=stream, flush=True))
-        rows = [summary_row(r) for r in results]
-        print(format_run_table(e.name, rows, units_of(prepared.robot, prepared.path)), file=stream)
-        summary = {**experiment_header(e, prepared.robot), "runs": rows}
-        written = write_run_outputs(stage, prepared, results, summary, figures=figures, recording=recording)
+        written = write_run_outputs(stage, prepared, results, summary, figures=figures and bool(results),
+                                    recording=recording and bool(results))
     print("  wrote " + ", ".join(str(folder / p.name) for p in written), file=stream)
-    bad = [r["name"] for r in rows if not r.get("finite", True)]
+    failed = [r["name"] for r in rows if "error" in r]
+    if failed:
+        print(f"atls: error: {e.name}: runs {', '.join(failed)} failed (their rows in summary.json say why)",
+              file=sys.stderr)
+    bad = [r["name"] for r in rows if "error" not in r and not r.get("finite", True)]
     if bad:
         print(f"atls: error: {e.name}: runs {', '.join(bad)} produced non-finite values", file=sys.stderr)
     return summary
@@ -77,7 +90,7 @@ def run_experiment(prepared, out_root: Path, force: bool, *, figures: bool = Tru
 
 def _cmd_run(args) -> int:
     from atls.api import load, prepare
-    from atls.outputs import out_root, prepare_dir, run_output_names
+    from atls.outputs import claimed, out_root, prepare_dir, run_output_names
 
     out = out_root("atls run", args.out)
     refs = list(args.configs) or [data.DEFAULT_EXPERIMENT]
@@ -87,42 +100,54 @@ def _cmd_run(args) -> int:
     if dup:
         raise ConfigError(experiments[names.index(dup[0])].source, "experiment.name",
                           f"{dup[0]!r} is used by more than one config given")
-    for e in experiments:  # refuse before any run, not after the first experiment's outputs
-        prepare_dir(out / e.name, run_output_names(e), args.force, create=False)
-    prepared = [prepare(e) for e in experiments]  # every model-dependent check before any run
-    failed = False
-    for p in prepared:
-        summary = run_experiment(p, out, args.force, figures=not args.no_figures, recording=not args.no_recording)
-        failed |= any(not r.get("finite", True) for r in summary["runs"])
+    with contextlib.ExitStack() as claims:
+        for e in experiments:  # every folder ours, and none an earlier run's, before any run
+            claims.enter_context(claimed(out / e.name))
+            prepare_dir(out / e.name, run_output_names(e), args.force, create=False)
+        prepared = [prepare(e) for e in experiments]  # every model-dependent check before any run
+        failed = False
+        for p in prepared:
+            summary = run_experiment(p, out, args.force, figures=not args.no_figures, recording=not args.no_recording)
+            failed |= any("error" in r or not r.get("finite", True) for r in summary["runs"])
     return EXIT_RUNS_FAILED if failed else EXIT_OK
 
 
 def _cmd_compare(args) -> int:
     from atls.api import load, prepare
-    from atls.compare import VELOCITY_LEAVE_TOL, compare, format_compare_table, parse_scalers
-    from atls.outputs import compare_output_names, out_root, prepare_dir, staged, write_compare_outputs
+    from atls.compare import VELOCITY_LEAVE_TOL, compare, format_compare_table, parse_scalers, warnings_of
+    from atls.outputs import claimed, compare_output_names, out_root, prepare_dir, staged, write_compare_outputs
     from atls.summary import experiment_header
     from atls.units import units_of
 
     experiment = load(args.config or data.DEFAULT_EXPERIMENT)
     names = parse_scalers(args.scalers)
     folder = out_root("atls compare", args.out) / experiment.name / "compare"
-    prepare_dir(folder, compare_output_names(experiment), args.force, create=False)
-    prepared = prepare(experiment, build_scalers=False)
-    with staged(folder, compare_output_names(experiment), args.force) as stage:
+    with claimed(folder):  # refused before any run: another process writing there, or an earlier run
+        prepare_dir(folder, compare_output_names(experiment), args.force, create=False)
+        prepared = prepare(experiment, build_scalers=False)
+        # every run before the staging folder is made: a scaler that ends the process (os._exit) leaves nothing
         result = compare(prepared, names, progress=lambda s: print(f"  running {experiment.name}/{s.name} ...",
                                                                    flush=True))
         rows = result.rows()
         for entry in result.failed:
             print(f"  {entry.spec.name} failed: {entry.error}")
         print(format_compare_table(experiment.name, rows, units_of(prepared.robot, prepared.path)))
+        for w in warnings_of(result):
+            warnings.warn(w, stacklevel=2)
         summary = {**experiment_header(experiment, prepared.robot), "kind": "compare", "scalers": list(names),
                    "reference": {"t_end": prepared.timelaw.t_end, "x_end": prepared.path.x_end},
                    "velocity_leave_tol": VELOCITY_LEAVE_TOL, "runs": rows}
-        written = write_compare_outputs(stage, result, summary, figures=not args.no_figures,
-                                        recording=not args.no_recording)
+        with staged(folder, compare_output_names(experiment), args.force) as stage:
+            written = write_compare_outputs(stage, result, summary, figures=not args.no_figures,
+                                            recording=not args.no_recording)
     print("  wrote " + ", ".join(str(folder / p.name) for p in written))
-    return EXIT_RUNS_FAILED if result.failed else EXIT_OK
+    if result.failed:
+        print(f"atls: error: {experiment.name}: scalers {', '.join(e.spec.name for e in result.failed)} failed "
+              "(their rows in summary.json say why)", file=sys.stderr)
+    bad = [r["name"] for r in rows if "error" not in r and not r.get("finite", True)]
+    if bad:
+        print(f"atls: error: {experiment.name}: scalers {', '.join(bad)} produced non-finite values", file=sys.stderr)
+    return EXIT_RUNS_FAILED if result.failed or bad else EXIT_OK
 
 
 def _cmd_demo(args) -> int:

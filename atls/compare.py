@@ -30,17 +30,17 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from atls import scalers
+from atls import interrupts, scalers
 from atls.config import RunSpec
 from atls.errors import UsageError
 from atls.prepare import Prepared
-from atls.run import RunResult, run
+from atls.run import RunResult, check_samples, failure_text, run, run_warnings
 from atls.summary import error_row, summary_row
 from atls.tables import fmt, render
 
 __all__ = ["DEFAULT_SCALERS", "VELOCITY_LEAVE_TOL", "PeerFigures", "Entry", "Comparison", "compare", "timed_run",
-           "compare_specs", "own_options", "parse_scalers", "velocity_bound_left", "lag_figures", "asymmetric_use",
-           "format_compare_table", "TimedScaler"]
+           "compare_specs", "own_options", "parse_scalers", "check_scalers", "velocity_bound_left", "lag_figures",
+           "asymmetric_use", "format_compare_table", "TimedScaler", "warnings_of"]
 
 DEFAULT_SCALERS = ("none", "atls", "atls_lookahead", "symmetric", "dahl_nielsen", "ruckig", "toppra")
 
@@ -243,22 +243,28 @@ def compare_specs(experiment, names: Sequence[str]) -> list[RunSpec]:
             for name in names]
 
 
-def parse_scalers(text: str | None, command: str = "atls compare") -> list[str]:
+def parse_scalers(text: str | None, command: str = "atls compare", option: str = "--scalers") -> list[str]:
     """``--scalers a,b,...`` of ``command`` checked (every name resolves, none twice); default: the
     built-in peers."""
     if text is None:
         return [n for n in DEFAULT_SCALERS if scalers.REGISTRY.known(n)]
-    names = [n.strip() for n in text.split(",") if n.strip()]
+    return check_scalers([n.strip() for n in text.split(",") if n.strip()], command, option)
+
+
+def check_scalers(names: Sequence[str], command: str, option: str) -> list[str]:
+    """``names`` checked: at least one, each resolves, none twice (a :class:`UsageError` naming
+    ``command`` and ``option`` otherwise)."""
+    names = list(names)
     if not names:
-        raise UsageError(command, "--scalers", "give at least one scaler name, e.g. --scalers atls,ruckig")
+        raise UsageError(command, option, "give at least one scaler name, e.g. atls,ruckig")
     for n in names:
         try:
             scalers.REGISTRY.resolve(n)
         except scalers.UnknownName as exc:
-            raise UsageError(command, "--scalers", str(exc)) from None
+            raise UsageError(command, option, str(exc)) from None
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
-        raise UsageError(command, "--scalers", f"scaler {dup[0]!r} is given more than once")
+        raise UsageError(command, option, f"scaler {dup[0]!r} is given more than once")
     return names
 
 
@@ -277,9 +283,12 @@ def timed_run(prepared: Prepared, spec: RunSpec) -> tuple[RunResult, TimedScaler
 def _one(prepared: Prepared, spec: RunSpec) -> Entry:
     try:
         result, timed = timed_run(prepared, spec)
-    except Exception as exc:  # one failing peer must not hide the others
-        traceback.print_exc(file=sys.stderr)
-        return Entry(spec, error=f"{type(exc).__name__}: {exc}")
+        check_samples(result, timed)
+    except Exception as exc:  # one failing peer must not hide the others (a scaler's SystemExit included)
+        interrupts.check()  # an interrupt the scaler turned into another exception still stops it all
+        if scalers.failure_of(exc) is None:  # a scaler's failure says where it raised: no traceback
+            traceback.print_exc(file=sys.stderr)
+        return Entry(spec, error=failure_text(exc))
     return Entry(spec, result, peer_figures(result, timed, prepared))
 
 
@@ -299,6 +308,14 @@ def compare(prepared: Prepared, names: Sequence[str] = DEFAULT_SCALERS, *,
             ratio = e.result.metrics.t_complete / best.result.metrics.t_complete
             e.figures = dataclasses.replace(e.figures, t_complete_over_toppra=ratio)
     return Comparison(prepared, entries)
+
+
+def warnings_of(comparison: "Comparison") -> list:
+    """What ``atls compare`` warns of after its runs (:func:`atls.run.run_warnings`), each scaler's
+    speed judged on the median of all its timed ``sample`` calls."""
+    return [w for e in comparison.entries if e.result is not None
+            for w in run_warnings(e.result, comparison.prepared,
+                                  e.figures.compute_us_median if e.figures is not None else None)]
 
 
 def format_compare_table(experiment: str, rows: list[dict], units=None) -> str:

@@ -18,6 +18,7 @@ calls :meth:`ControlCallback.sample_now` instead (no tests).
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -25,7 +26,7 @@ from atls.log import VECTORS, Log
 from atls.noise import Sensor
 from atls.paths import Path, joint_reference
 from atls.robots import InverseDynamics, Limits
-from atls.scalers import Scaler
+from atls.scalers import TIMED_MASK, PathSample, Scaler, ScalerError, blame, sample_problem
 
 __all__ = ["ComputedTorque", "ControlCallback"]
 
@@ -116,6 +117,8 @@ class ControlCallback:
         self._cols = tuple(log.column(name) for name in VECTORS)
         self.k = 0
         self.calls = 0
+        self.sample_ns: list[int] = []
+        """The durations of the timed ``sample`` calls (one in ``TIMED_MASK + 1``) [ns]."""
 
     def __call__(self, model, data) -> None:
         self.calls += 1
@@ -135,19 +138,25 @@ class ControlCallback:
         t = self.t0 + k * self.T  # the sampling instant itself, not MuJoCo's accumulated time
         qpos, qvel = data.qpos, data.qvel
         q, qdot = self.sensor.measure(k, qpos, qvel)
-        ps = self.scaler.sample(k, t, q, qdot)
+        ps = self._sample(k, t, q, qdot)
         ref = self._ref
-        terms = ps.terms
-        if terms is None:
-            joint_reference(self.path, ps.x, ps.xdot, ps.xddot, self._g, ref)
-            tau_cmd = self.controller.command(ref, q, qdot)
-        else:
-            g = terms.g
-            ref[0] = g[0]
-            ref[1] = terms.qdot_d
-            np.multiply(g[2], ps.xdot * ps.xdot, out=ref[2])
-            ref[2] += g[1] * ps.xddot
-            tau_cmd = self.controller.command_from_terms(terms.b1, terms.b2, ps.xddot)
+        try:
+            terms = ps.terms
+            if terms is None:
+                joint_reference(self.path, ps.x, ps.xdot, ps.xddot, self._g, ref)
+                tau_cmd = self.controller.command(ref, q, qdot)
+            else:
+                g = terms.g
+                ref[0] = g[0]
+                ref[1] = terms.qdot_d
+                np.multiply(g[2], ps.xdot * ps.xdot, out=ref[2])
+                ref[2] += g[1] * ps.xddot
+                tau_cmd = self.controller.command_from_terms(terms.b1, terms.b2, ps.xddot)
+        except Exception as exc:  # a value the path refuses: say which, if it is one
+            problem = sample_problem(ps)
+            if problem is None:
+                raise
+            raise ScalerError.returned(self.scaler, problem, k, t) from exc
         tau = self.controller.saturated(tau_cmd)
         if self._identity:
             data.ctrl[:] = tau
@@ -170,3 +179,25 @@ class ControlCallback:
         row[c[8]] = tau
         log.length = k + 1
         self.k = k + 1
+
+    def _sample(self, k: int, t: float, q: np.ndarray, qdot: np.ndarray) -> PathSample:
+        """The scaler's sample ``k`` (timed when ``k & TIMED_MASK == 0``); what it raises told as the
+        scaler's failure (:func:`atls.scalers.blame`), a :class:`ScalerError` when it returns what is
+        not a PathSample."""
+        try:
+            if k & TIMED_MASK:
+                ps = self.scaler.sample(k, t, q, qdot)
+            else:
+                t0 = time.perf_counter_ns()
+                ps = self.scaler.sample(k, t, q, qdot)
+                self.sample_ns.append(time.perf_counter_ns() - t0)
+        except KeyboardInterrupt:
+            raise
+        except BaseException as exc:  # SystemExit, GeneratorExit too: the plugin's, not the user's
+            failure = blame(exc, self.scaler, "sample", k, t)
+            if failure is exc:
+                raise
+            raise failure from exc
+        if not isinstance(ps, PathSample):
+            raise ScalerError.returned(self.scaler, sample_problem(ps), k, t)
+        return ps

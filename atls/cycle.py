@@ -35,6 +35,7 @@ says why (``C_CYCLE_PROBLEM``) and runs use the reference cycle.
 
 from __future__ import annotations
 
+import time
 from typing import Callable
 
 import numpy as np
@@ -47,7 +48,7 @@ from atls.filter import Bounds
 from atls.log import SCALARS, VECTORS, Log
 from atls.noise import NoiseSpec, Sensor
 from atls.robots import Limits
-from atls.scalers import PathSample, Scaler
+from atls.scalers import TIMED_MASK, PathSample, Scaler, ScalerError, blame, sample_problem
 
 __all__ = ["LeanCycle", "IMPLEMENTATION", "C_CYCLE_PROBLEM", "CYCLE_VERSION", "CycleFallbackWarning"]
 
@@ -99,6 +100,8 @@ class LeanCycle:
                                    [int(j) for j in actuator_joint], [float(x) for x in actuator_gear], T, t0)
         kbe = getattr(scaler, "kbe", None)
         self.kbe = kbe if type(kbe) is KBE else None
+        self.sample_ns: list[int] = []
+        """The durations of the timed ``sample`` calls (one in ``TIMED_MASK + 1``) [ns]."""
 
     def __enter__(self) -> "LeanCycle":
         if self.kbe is not None:
@@ -141,23 +144,45 @@ class LeanCycle:
         m, d = dyn.model, dyn.data
         q, qdot, g, v, b1, b2, terms = self.q, self.qdot, self.g, self.v, self.b1, self.b2, self.terms
         a, g0 = self.a, self.g[0]
+        scaler, timed, clock, mask, kind = self.scaler, self.sample_ns, time.perf_counter_ns, TIMED_MASK, PathSample
 
         def control() -> None:
             k, t = measure()
-            ps = sample(k, t, q, qdot)
-            given = ps.terms
-            if given is terms:  # the routed KBE's: (9) on the kernel's own buffers
-                finish(ps)
-            elif given is None:  # (3), (4), then (8) on one RNEA
-                path_eval(ps.x, g)
-                reference(ps.xdot, ps.xddot)
-                finish_command(ps, rnea(m, d, g0, v, a))
-            else:  # another KBE's terms, copied in
-                copyto(g, given.g)
-                copyto(v, given.qdot_d)
-                copyto(b1, given.b1)
-                copyto(b2, given.b2)
-                finish(ps)
+            try:  # free unless it raises (Python >= 3.11): a broken scaler fails its run, not the command
+                if k & mask:
+                    ps = sample(k, t, q, qdot)
+                else:
+                    t0 = clock()
+                    ps = sample(k, t, q, qdot)
+                    timed.append(clock() - t0)
+            except KeyboardInterrupt:
+                raise
+            except BaseException as exc:  # SystemExit, GeneratorExit too: the plugin's, not the user's
+                failure = blame(exc, scaler, "sample", k, t)
+                if failure is exc:
+                    raise
+                raise failure from exc
+            if type(ps) is not kind and not isinstance(ps, kind):
+                raise ScalerError.returned(scaler, sample_problem(ps), k, t)
+            try:
+                given = ps.terms
+                if given is terms:  # the routed KBE's: (9) on the kernel's own buffers
+                    finish(ps)
+                elif given is None:  # (3), (4), then (8) on one RNEA
+                    path_eval(ps.x, g)
+                    reference(ps.xdot, ps.xddot)
+                    finish_command(ps, rnea(m, d, g0, v, a))
+                else:  # another KBE's terms, copied in
+                    copyto(g, given.g)
+                    copyto(v, given.qdot_d)
+                    copyto(b1, given.b1)
+                    copyto(b2, given.b2)
+                    finish(ps)
+            except Exception as exc:  # a value the path or the kernel refuses: say which, if it is one
+                problem = sample_problem(ps)
+                if problem is None:
+                    raise
+                raise ScalerError.returned(scaler, problem, k, t) from exc
 
         return control
 

@@ -21,11 +21,14 @@ import importlib
 import importlib.metadata
 from typing import Any, Callable
 
+from atls.errors import AtlsError
+
 __all__ = ["Registry", "UnknownName", "import_reference"]
 
 
-class UnknownName(LookupError):
-    """A name that is neither a built-in, an entry point nor an importable reference."""
+class UnknownName(AtlsError, LookupError):
+    """A name that is neither a built-in, an entry point nor an importable reference (an atls error:
+    where no caller turns it into a ConfigError naming the key, the command prints it, exit 2)."""
 
     def __init__(self, what: str, name: str, message: str) -> None:
         self.what, self.name, self.message = what, name, message

@@ -26,10 +26,12 @@ from typing import Callable
 import numpy as np
 
 from atls import cycle as lean
+from atls import interrupts
 from atls import plant as plants
 from atls import scalers
 from atls.config import RunSpec
 from atls.control import ComputedTorque, ControlCallback
+from atls.errors import AtlsWarning
 from atls.filter import IMPLEMENTATION as FILTER_CORE
 from atls.log import Log
 from atls.metrics import RunMetrics, compute_metrics
@@ -37,7 +39,9 @@ from atls.noise import Sensor
 from atls.plant import Plant
 from atls.prepare import Prepared
 
-__all__ = ["RunResult", "run", "run_all", "FILTER_CORE", "PLANT_LOOP", "CONTROL_CYCLE", "choose"]
+__all__ = ["RunResult", "RunFailure", "run", "run_all", "run_each", "attempt", "check_samples", "failure_text",
+           "run_warnings", "SlowScalerWarning", "IncompleteRunWarning", "FILTER_CORE", "PLANT_LOOP", "CONTROL_CYCLE",
+           "choose"]
 
 PLANT_LOOP = plants.IMPLEMENTATION
 """The plant loop a run uses by default: ``"C"`` (compiled) or ``"Python"``."""
@@ -68,6 +72,25 @@ class RunResult:
     """The control cycle that ran: ``"C"`` (the lean cycle, atls/_ccycle.c) or ``"Python"`` (the reference)."""
     plant_skipped: tuple[str, ...] = ()
     """MuJoCo pipeline stages the plant skipped as idle for this model (:attr:`atls.plant.Plant.skipped_stages`)."""
+    sample_us_median: float | None = None
+    """The median time of one ``scaler.sample`` call, over the timed ones (one in 16,
+    :data:`atls.scalers.TIMED_MASK`) [us]; not in summary.json (a figure of the machine)."""
+
+
+@dataclass
+class RunFailure:
+    """A run that did not finish: its spec and why (the scaler's error, or what else stopped it)."""
+
+    spec: RunSpec
+    error: str
+
+
+class SlowScalerWarning(AtlsWarning):
+    """A scaler whose ``sample`` calls take longer than the sample time: it cannot run in real time."""
+
+
+class IncompleteRunWarning(AtlsWarning):
+    """A run whose path motion did not reach the end within the experiment's duration."""
 
 
 def choose(plant_loop: str | None = None, control_cycle: str | None = None) -> tuple[str, str]:
@@ -113,30 +136,59 @@ def run(prepared: Prepared, spec: RunSpec | str, *,
     prepared.path.evaluate(prepared.path.x_start, g)
     plant.reset(g[0])
     sensor.start(plant.data.qpos, plant.data.qvel)
-    scaler.reset()
+    _reset(scaler)
     t0 = time.perf_counter()
-    _simulate(plant, loop, cycle, scaler, prepared.path, controller, sensor, log, prepared.substeps, e.sample_time,
-              robot.clock_adr)
+    timed = _simulate(plant, loop, cycle, scaler, prepared.path, controller, sensor, log, prepared.substeps,
+                      e.sample_time, robot.clock_adr)
     wall = time.perf_counter() - t0
     metrics = compute_metrics(log, robot.limits, prepared.path.x_end, prepared.timelaw.t_end,
                               dropouts=sensor.dropouts, torque_held_samples=controller.held,
                               velocity_clip_max=plant.clip_max)
     sim_time = n_samples * e.sample_time
     return RunResult(spec, log, metrics, wall, sim_time / wall if wall > 0 else math.inf,
-                     plant_loop=loop, control_cycle=cycle, plant_skipped=plant.skipped_stages)
+                     plant_loop=loop, control_cycle=cycle, plant_skipped=plant.skipped_stages,
+                     sample_us_median=float(np.median(timed)) * 1e-3 if timed else None)
+
+
+def _reset(scaler: scalers.Scaler) -> None:
+    """``scaler.reset()``; what it raises told as the scaler's failure (:func:`atls.scalers.blame`)."""
+    try:
+        scaler.reset()
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:  # SystemExit too: the plugin's, not the user's
+        failure = scalers.blame(exc, scaler, "reset")
+        if failure is exc:
+            raise
+        raise failure from exc
+
+
+def check_samples(result: RunResult, scaler: scalers.Scaler) -> None:
+    """A :class:`atls.scalers.ScalerError` for the first sample of ``result`` whose path motion or
+    reference is not finite: what the commands check after a run (the cycle checks only the type of
+    what ``sample`` returns; :func:`run` itself gives such a run, ``metrics.finite`` false)."""
+    log = result.log
+    values = np.stack([log.x, log.xdot, log.xddot, log.r, log.rdot])
+    bad = ~np.isfinite(values)
+    if not bad.any():
+        return
+    k = int(np.argmax(bad.any(axis=0)))
+    field = int(np.argmax(bad[:, k]))
+    problem = f"returned {scalers.PathSample._fields[field]} = {float(values[field, k])!r}, not a finite number"
+    raise scalers.ScalerError.returned(scaler, problem, k, float(log.t[k]))
 
 
 def _simulate(plant: Plant, loop: str, cycle: str, scaler: scalers.Scaler, path, controller: ComputedTorque,
-              sensor: Sensor, log: Log, substeps: int, T: float, clock_adr: int) -> None:
+              sensor: Sensor, log: Log, substeps: int, T: float, clock_adr: int) -> list[int]:
     """Every control period of the run, in the chosen loop and cycle (the scaler, the path, the
     controller, the sensor and the log all reset; ``clock_adr``: the clock sensor the reference
-    callback tells a step's start by)."""
+    callback tells a step's start by); returns the timed ``sample`` calls [ns]."""
     n_samples = log.n_samples
     if cycle == "C":
         with lean.LeanCycle(scaler, path, controller, sensor, log, plant.data, plant.actuator_joint,
                             plant.actuator_gear, T) as lean_cycle:
             plant.run_compiled(lean_cycle.control(), n_samples, substeps, log.clipped_steps)
-        return
+        return lean_cycle.sample_ns
     callback = ControlCallback(scaler, path, controller, sensor, log, T, plant.h, clock_adr, plant.actuator_joint,
                                plant.actuator_gear)
     if loop == "C":
@@ -144,6 +196,7 @@ def _simulate(plant: Plant, loop: str, cycle: str, scaler: scalers.Scaler, path,
                            log.clipped_steps)
     else:
         plant.run(callback, n_samples, substeps, log.clipped_steps)
+    return callback.sample_ns
 
 
 def run_all(prepared: Prepared, *, progress: Callable[[RunSpec], None] | None = None) -> list[RunResult]:
@@ -153,4 +206,54 @@ def run_all(prepared: Prepared, *, progress: Callable[[RunSpec], None] | None = 
         if progress is not None:
             progress(spec)
         out.append(run(prepared, spec))
+    return out
+
+
+def failure_text(exc: Exception) -> str:
+    """The one-line reason a run failed, for its row: the scaler's failure as it was told
+    (:func:`atls.scalers.failure_of`), another error with its type."""
+    return scalers.failure_of(exc) or f"{type(exc).__name__}: {exc}"
+
+
+def attempt(prepared: Prepared, spec: RunSpec, **options) -> RunResult | RunFailure:
+    """:func:`run`, then :func:`check_samples`; a run that fails (its scaler, or anything else that
+    raises an Exception) given as a :class:`RunFailure`, so that the other runs go on.  Interrupts
+    stop the work as ever."""
+    try:
+        result = run(prepared, spec, **options)
+        check_samples(result, prepared.scaler(spec).scaler)
+        return result
+    except Exception as exc:
+        interrupts.check()  # an interrupt the scaler turned into another exception still stops it all
+        return RunFailure(spec, failure_text(exc))
+
+
+def run_each(prepared: Prepared, *, progress: Callable[[RunSpec], None] | None = None
+             ) -> list[RunResult | RunFailure]:
+    """Every run of the experiment, in order, each as :func:`attempt` gives it."""
+    out: list[RunResult | RunFailure] = []
+    for spec in prepared.experiment.runs:
+        if progress is not None:
+            progress(spec)
+        out.append(attempt(prepared, spec))
+    return out
+
+
+def run_warnings(result: RunResult, prepared: Prepared, sample_us: float | None = None) -> list[AtlsWarning]:
+    """What a command warns of after a run: a scaler slower than the sample time (``sample_us``: the
+    median of its calls [us], by default the run's :attr:`RunResult.sample_us_median`) and a path
+    motion that did not reach the end within the duration."""
+    e, spec = prepared.experiment, result.spec
+    label = f"{e.name}/{spec.name} ({spec.scaler})"
+    out: list[AtlsWarning] = []
+    median = result.sample_us_median if sample_us is None else sample_us
+    if median is not None and median * 1e-6 > e.sample_time:
+        out.append(SlowScalerWarning(
+            f"{label}: one sample() call takes {median * 1e-3:.3g} ms (median), more than the sample time "
+            f"{e.sample_time * 1e3:.3g} ms: this scaler cannot run in real time"))
+    if result.metrics.t_complete is None and result.log.length:
+        x = float(result.log.x[result.log.length - 1])
+        out.append(IncompleteRunWarning(
+            f"{label}: did not complete within the duration {e.duration:g} s: x = {x:.6g} at the end, "
+            f"x_end = {prepared.path.x_end:g}"))
     return out
