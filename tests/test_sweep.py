@@ -246,21 +246,52 @@ def test_resume_runs_only_what_is_missing(tmp_path, capsys):
     assert len(sw.read_table(table)) == 2
 
 
-def test_failed_runs_are_recorded_and_the_sweep_goes_on(tmp_path):
-    # kp x 1e307 makes the torque command overflow to inf: a run with non-finite figures
-    text = "[sweep]\nseeds = 2\nkp_scale = [1.0, 1e307]\n"
+NAN_PLUGIN = '''
+"""A scaler of one's own whose path motion turns to NaN halfway: a run with non-finite figures."""
+import math
+
+from atls.scalers import PathSample
+
+
+class Nan:
+    name = "nan"
+
+    def __init__(self, context, options):
+        self.timelaw = context.timelaw
+
+    def reset(self):
+        pass
+
+    def sample(self, k, t, q, qdot):
+        x, xdot, xddot = self.timelaw.evaluate(t)
+        return PathSample(math.nan if k >= 100 else x, xdot, xddot, x, xdot)
+'''
+
+
+@pytest.fixture
+def nan_scaler(tmp_path):
+    from conftest import on_import_path
+
+    (tmp_path / "sweep_nan_plugin.py").write_text(NAN_PLUGIN)
+    with on_import_path(tmp_path, "sweep_nan_plugin"):
+        yield "sweep_nan_plugin:Nan"
+
+
+def test_failed_runs_are_recorded_and_the_sweep_goes_on(tmp_path, nan_scaler):
+    text = f'[sweep]\nseeds = 2\nscaler = ["none", "{nan_scaler}"]\n'
     s = sw.load_sweep(config(tmp_path, text, name="fails"))
     res = sw.run_sweep(s, tmp_path / "out", workers=2, progress=False, report=False)
     rows = sw.read_table(res.table)
     assert len(rows) == 4
-    bad = [r for r in rows if r["kp_scale"] != 1.0]
-    good = [r for r in rows if r["kp_scale"] == 1.0]
-    assert all(r["status"] == "failed" and "inf" in r["error"] for r in bad)
-    assert all(r["status"] == "ok" and r["error"] is None for r in good)
+    bad = [r for r in rows if r["scaler"] == nan_scaler]
+    good = [r for r in rows if r["scaler"] == "none"]
+    assert len(bad) == 2 and all(r["status"] == "failed" and "nan" in r["error"].lower() for r in bad), bad
+    assert len(good) == 2 and all(r["status"] == "ok" and r["error"] is None for r in good)
     stats = res.stats
     assert stats["runs_failed"] == 2
-    assert [g["failures"] for g in stats["groups"]] == [0, 2]
-    assert stats["groups"][1]["e_max"]["n"] == 0
+    by_scaler = {g["scaler"]: g for g in stats["groups"]}
+    assert by_scaler["none"]["failures"] == 0 and by_scaler[nan_scaler]["failures"] == 2
+    assert by_scaler[nan_scaler]["e_max"]["n"] == 0
 
 
 def test_an_exception_in_a_run_is_a_failed_row(tmp_path, monkeypatch):
@@ -347,8 +378,8 @@ def test_progress_counts_the_runs_of_this_invocation(tmp_path, capsys):
     assert "3/3" in err and f"/{TINY_RUNS}" not in err
 
 
-def test_failed_runs_give_exit_status_3(tmp_path, capsys):
-    cfg = config(tmp_path, "[sweep]\nseeds = 1\nkp_scale = [1.0, 1e307]\n", name="fails3")
+def test_failed_runs_give_exit_status_3(tmp_path, capsys, nan_scaler):
+    cfg = config(tmp_path, f'[sweep]\nseeds = 1\nscaler = ["none", "{nan_scaler}"]\n', name="fails3")
     assert main(["sweep", str(cfg), "--out", str(tmp_path / "o"), "--workers", "2", "--no-progress"]) == 3
     assert (tmp_path / "o" / "fails3" / "stats.json").exists()  # the table and statistics are still written
 

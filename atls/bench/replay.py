@@ -3,7 +3,7 @@
 The table holds figures, not logs; the small multiples and the ``.rrd`` need the
 logs.  :func:`replay_experiment` runs each noise-free point of an experiment again
 with the very code the workers ran (:func:`atls.sweep.worker.execute_with_result`,
-the same variant, spec and options) and checks that every figure of the new row
+the same variant, spec and options; not the runs the table holds as failed) and checks that every figure of the new row
 equals the table's (runs are deterministic: a run depends only on its experiment,
 template and point); the columns that measure the machine (wall time, real-time
 factor, compute time per cycle, precompute time) are left out of the check.
@@ -58,8 +58,10 @@ def replay_experiment(plan, name: str, table_rows: dict[str, dict]) -> Replay:
     job = plan.jobs[name]
     out = Replay()
     for p in plan.nominal(name):
-        row, result = execute_with_result(job, p)
         old = table_rows.get(p["run_id"])
+        if old is not None and old.get("status") != "ok":
+            continue  # a failed run has no log to show, and one that killed its worker would kill this process
+        row, result = execute_with_result(job, p)
         if old is not None:
             diff = row_mismatches(row, old)
             if diff:

@@ -144,10 +144,20 @@ def _meta(suite: Suite, backend: str, runs: int, new: int, wall: float, load) ->
             "overrides": dict(suite.overrides)}
 
 
-def run_bench(suite: Suite, out_root: Path | str = "runs", *, workers: int | None = None, backend: str = "local",
-              address: str | None = None, force: bool = False, resume: bool = False, progress: bool = True,
-              recording: bool = True, stream=None, err=None) -> BenchResult:
-    """Run ``suite`` (see the module text); the report's files appear only when everything is done."""
+def run_bench(suite: Suite, out_root: Path | str = "runs", **options: Any) -> BenchResult:
+    """Run ``suite`` (see the module text; ``options`` are :func:`_run_claimed`'s) into
+    ``out_root/<suite>/``, held as this process's throughout (:func:`atls.outputs.claimed`: another atls
+    process writing there is refused before any work)."""
+    from atls.outputs import claimed
+
+    with claimed(Path(out_root) / suite.name):
+        return _run_claimed(suite, out_root, **options)
+
+
+def _run_claimed(suite: Suite, out_root: Path | str = "runs", *, workers: int | None = None, backend: str = "local",
+                 address: str | None = None, force: bool = False, resume: bool = False, progress: bool = True,
+                 recording: bool = True, stream=None, err=None) -> BenchResult:
+    """Run ``suite``; the report's files appear only when everything is done."""
     from atls.prepare import prepare
 
     stream, err = stream or sys.stdout, err or sys.stderr
@@ -157,7 +167,7 @@ def run_bench(suite: Suite, out_root: Path | str = "runs", *, workers: int | Non
     load = _load()
     plan = make_plan(suite)
     prepared = {e.name: prepare(e, build_scalers=False) for e in suite.experiments}  # every check before any run
-    chosen = make_backend(backend, workers, address)
+    chosen = make_backend(backend, workers, address, command="atls.api.bench")  # before any run: see make_backend
     out_dir = Path(out_root) / suite.name
     table, kept = open_table(out_dir, suite, plan.jobs, force, resume)
     by_id = {r["run_id"]: r for r in kept}

@@ -13,7 +13,10 @@ from __future__ import annotations
 
 import contextlib
 import os
+import warnings
 from typing import Iterator, Protocol
+
+from atls.errors import AtlsWarning, UsageError
 
 from atls.sweep.worker import Jobs
 
@@ -57,13 +60,30 @@ def single_threaded_env() -> Iterator[None]:
                 os.environ[k] = v
 
 
-def make_backend(name: str, workers: int | None, address: str | None) -> Backend:
+def make_backend(name: str, workers: int | None, address: str | None, command: str = "atls.api.sweep") -> Backend:
     """``local`` (a process pool of ``workers``, default all cores) or ``ray`` (Ray tasks on a
-    local instance or the cluster at ``address``)."""
-    if name == "local":
-        from atls.sweep.local import LocalBackend
+    local instance or the cluster at ``address``).
 
-        return LocalBackend(workers or default_workers())
+    Where spawned workers cannot start from this process's main module
+    (:func:`atls.sweep.local.main_module_problem`), ``local`` runs in this process, one run at a
+    time: always for a main module without a file (a script read from stdin; with a warning where
+    ``workers`` asked for more), and for a script that starts the runs at its top level without
+    ``if __name__ == "__main__":`` only where ``workers`` is 1; otherwise that is a UsageError of
+    ``command`` (a script calls the Python API) naming ``workers``, raised before any run."""
+    if name == "local":
+        from atls.sweep.local import InProcessBackend, LocalBackend, main_module_problem
+
+        problem = main_module_problem()
+        if problem is None:
+            return LocalBackend(workers or default_workers())
+        if problem.unguarded and workers != 1:
+            raise UsageError(command, "workers", f"{problem.text}: every worker process would run the script again "
+                             'and fail; put the call under `if __name__ == "__main__":` (or pass workers=1 to run '
+                             "in this process, one run at a time)")
+        if workers not in (None, 1):
+            warnings.warn(f"{problem.text}: the {workers} workers asked for cannot start; the runs go one at a "
+                          "time in this process", AtlsWarning, stacklevel=3)
+        return InProcessBackend("workers=1" if problem.unguarded else "a main module without a file")
     from atls.sweep.raycluster import RayBackend
 
     return RayBackend(workers, address)

@@ -23,7 +23,9 @@ template run's options go to the runs of its own scaler; ``options.<scaler>``
 adds to (or sets) the options of any scaler swept.  A run without noise (zero
 amplitude) is the same for every seed, so it is run once, with seed ``None``.
 Points are ordered seeds outermost, so that a partial sweep covers every cell
-with fewer seeds.
+with fewer seeds.  A sweep holds at most :data:`MAX_RUNS` runs: a larger grid (say
+``seeds = 10000000``) is a ConfigError naming the key that makes it large, found
+before any point is built (the points are all held in memory, about 1 kB each).
 """
 
 from __future__ import annotations
@@ -40,7 +42,10 @@ from atls.noise import NoiseSpec, silent
 from atls.provenance import config_hash
 from atls.sweep.parameters import BY_NAME, GRID_ORDER, PARAMETERS
 
-__all__ = ["Sweep", "parse_sweep", "load_sweep", "run_id", "KEYS"]
+__all__ = ["Sweep", "parse_sweep", "load_sweep", "run_id", "KEYS", "MAX_RUNS"]
+
+MAX_RUNS = 100_000
+"""The most runs a sweep may hold (the paper's sweep has 4200; 100 000 runs of 14 s are a week on 16 cores)."""
 
 KEYS = ("seeds", "scaler", *(p.name for p in PARAMETERS))
 """The keys a ``[sweep]`` grid may give (``seeds`` gives the ``seed`` column)."""
@@ -74,7 +79,8 @@ def run_id(p: dict[str, Any]) -> str:
                                               for k in GRID_ORDER])
 
 
-def _values(file: Path, key: str, v: Any, kind: str, lo: float = 0.0, lo_ok: bool = True) -> list:
+def _values(file: Path, key: str, v: Any, kind: str, lo: float = 0.0, lo_ok: bool = True,
+            hi: float = math.inf) -> list:
     vals = v if isinstance(v, list) else [v]
     if not vals:
         raise ConfigError(file, key, "must not be an empty list")
@@ -89,6 +95,9 @@ def _values(file: Path, key: str, v: Any, kind: str, lo: float = 0.0, lo_ok: boo
             x = float(x)
             if x < lo or (x == lo and not lo_ok):
                 raise ConfigError(file, key, f"every value must be {'>=' if lo_ok else '>'} {lo:g}, got {x:g}")
+            if x > hi:
+                raise ConfigError(file, key, f"every value must be <= {hi:g} (a factor of the experiment's own "
+                                  f"value: beyond that the variant measures nothing of the scaler), got {x:g}")
         if x in out:
             raise ConfigError(file, key, f"lists {x!r} twice")
         out.append(x)
@@ -99,6 +108,8 @@ def _seeds(file: Path, key: str, v: Any) -> list[int]:
     if isinstance(v, int) and not isinstance(v, bool):
         if v < 1:
             raise ConfigError(file, key, f"a count of seeds must be >= 1, got {v}")
+        if v > MAX_RUNS:  # refused before the list is built
+            raise ConfigError(file, key, f"{v} seeds make more runs than a sweep may hold ({MAX_RUNS})")
         return list(range(1, v + 1))
     if isinstance(v, list):
         if not v:
@@ -124,7 +135,7 @@ def _grid(file: Path, table: dict, prefix: str, defaults: dict[str, list]) -> di
             grid["scaler"] = vals
         elif k in BY_NAME:
             p = BY_NAME[k]
-            grid[k] = _values(file, key, v, "float", p.lower, p.lower_ok)
+            grid[k] = _values(file, key, v, "float", p.lower, p.lower_ok, p.upper)
         else:
             raise ConfigError(file, key, f"unknown sweep parameter; known: {', '.join(KEYS)}")
     return grid
@@ -157,6 +168,19 @@ def _template(file: Path, experiment: Experiment, run_name: Any) -> RunSpec:
     except KeyError:
         raise ConfigError(file, "sweep.run", f"no [[run]] named {run_name!r}; runs: "
                           + ", ".join(r.name for r in experiment.runs)) from None
+
+
+def _check_size(file: Path, grids: list[dict[str, list]], prefixes: list[str], base_noise: NoiseSpec | None) -> None:
+    """Refuse a grid of more than :data:`MAX_RUNS` runs (counted before dedup), naming its largest key."""
+    total = 0
+    for g, prefix in zip(grids, prefixes):
+        cells = math.prod(len(g[k]) for k in GRID_ORDER)
+        noisy = 0 if silent(base_noise) else cells // len(g["noise_scale"]) * sum(x != 0.0 for x in g["noise_scale"])
+        total += noisy * len(g["seeds"]) + (cells - noisy)
+        if total > MAX_RUNS:
+            key = max(("seeds", *GRID_ORDER), key=lambda k: len(g[k]))
+            raise ConfigError(file, f"{prefix}.{key}", f"the grid has {total} runs ({len(g[key])} values of {key}), "
+                              f"more than a sweep may hold ({MAX_RUNS}); split it into several sweeps")
 
 
 def _points(grids: list[dict[str, list]], base_noise: NoiseSpec | None) -> tuple[dict[str, Any], ...]:
@@ -202,6 +226,7 @@ def parse_sweep(experiment: Experiment) -> Sweep:
                                  "scaler": [base.scaler], **{p.name: [p.default] for p in PARAMETERS}}
     main = _grid(file, table, "sweep", defaults)
     grids = [main] + [_grid(file, a, f"sweep.also[{i}]", main) for i, a in enumerate(also)]
+    _check_size(file, grids, ["sweep", *(f"sweep.also[{i}]" for i in range(len(also)))], base_noise)
     if silent(base_noise):
         for i, t in enumerate([table, *also]):
             prefix = "sweep" if i == 0 else f"sweep.also[{i - 1}]"

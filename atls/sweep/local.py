@@ -1,29 +1,106 @@
 """The local backend: a spawn-context process pool on this machine, surviving crashed workers.
 
 At most ``workers`` runs are in flight.  A worker process that dies (a crash
-in native code) breaks the pool: a new pool is started and the runs that were
-in flight are tried again; a run in flight at two such breaks is recorded as
-failed.  On an interrupt (or when the consumer stops) the pool's processes are
+in native code, a plugin calling ``os._exit``) breaks the pool and every run in
+flight with it: those runs are then run again one at a time, each alone in a
+fresh one-worker pool, so that the run that kills its worker is found exactly.
+That run is recorded as failed ("the worker process died while running it"; it
+would kill its worker again, so a resumed sweep does not retry it); the others
+give their rows as usual and are never marked failed.  Then the pool goes on with
+the rest.  On an interrupt (or when the consumer stops) the pool's processes are
 terminated at once, and a worker whose parent is gone (killed) exits by itself.
+
+:class:`InProcessBackend` runs the points one after the other in this process: for a
+main module that the spawned workers cannot import (see :func:`main_module_problem`).
 """
 
 from __future__ import annotations
 
+import ast
 import contextlib
 import multiprocessing as mp
+import os
 import signal
+import sys
 import threading
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from typing import Any, Iterator
+from dataclasses import dataclass
+from typing import Any, Generator, Iterator
 
 from atls.sweep.backend import single_threaded_env
 from atls.sweep.worker import Job, Jobs, as_jobs, execute_point, failed_point
 
-__all__ = ["LocalBackend"]
+__all__ = ["LocalBackend", "InProcessBackend", "MainProblem", "main_module_problem"]
 
 _WORKER_JOBS: dict[str, Job] | None = None
 _DIED = "the worker process died while running it"
+
+
+@dataclass(frozen=True)
+class MainProblem:
+    """Why spawned workers cannot start from this process's main module: ``unguarded`` (the call
+    runs at the top level of the main script, outside ``if __name__ == "__main__":``, so every worker
+    would run the script, and the call, again) or not (the main module has no file to import: a
+    script read from stdin)."""
+
+    text: str
+    unguarded: bool
+
+
+def _is_main_guard(node: ast.AST) -> bool:
+    """``if __name__ == "__main__":`` (either way round)."""
+    if not (isinstance(node, ast.If) and isinstance(node.test, ast.Compare) and len(node.test.ops) == 1
+            and isinstance(node.test.ops[0], ast.Eq)):
+        return False
+    sides = [node.test.left, *node.test.comparators]
+    return (any(isinstance(x, ast.Name) and x.id == "__name__" for x in sides)
+            and any(isinstance(x, ast.Constant) and x.value == "__main__" for x in sides))
+
+
+def _guarded(source: str, line: int) -> bool:
+    """Whether ``line`` of the module ``source`` lies inside an ``if __name__ == "__main__":`` block."""
+    try:
+        tree = ast.parse(source)
+    except SyntaxError:
+        return True  # not a file we can read as Python: assume the usual guard
+    return any(_is_main_guard(n) and n.lineno <= line <= (n.end_lineno or n.lineno) for n in ast.walk(tree))
+
+
+def _main_frame_line(main) -> int | None:
+    """The line of the main module's top-level code that is running now (``None``: none is; the
+    call comes from a function called later, a thread, an interactive prompt)."""
+    frame = sys._getframe(1)
+    found = None
+    while frame is not None:
+        if frame.f_code.co_name == "<module>" and frame.f_globals is vars(main):
+            found = frame.f_lineno
+        frame = frame.f_back
+    return found
+
+
+def main_module_problem() -> MainProblem | None:
+    """What keeps a spawned worker from starting in this process (see :class:`MainProblem`), found
+    before any worker starts; ``None`` where nothing does (a guarded script, ``python -c``, a
+    notebook, the ``atls`` command)."""
+    main = sys.modules.get("__main__")
+    file = getattr(main, "__file__", None)
+    name = getattr(getattr(main, "__spec__", None), "name", None) or ""
+    if main is None or file is None or name == "__main__" or name.endswith(".__main__"):
+        return None  # nothing spawn runs again: python -c, a notebook, python -m of a package
+    if not os.path.isfile(file):
+        return MainProblem(f"the main module ({file}) is no file the worker processes could import", False)
+    line = _main_frame_line(main)
+    if line is None:
+        return None
+    try:
+        source = open(file, encoding="utf-8").read()
+    except (OSError, UnicodeDecodeError):
+        return None
+    if _guarded(source, line):
+        return None
+    return MainProblem(f"{file}, line {line}, starts the runs at the top level of the main script, outside "
+                       '`if __name__ == "__main__":`', True)
 
 
 def _exit_with_parent() -> None:
@@ -76,7 +153,6 @@ class LocalBackend:
 
     def __init__(self, workers: int) -> None:
         self.workers = workers
-        self._strikes: dict[str, int] = {}
 
     def describe(self) -> str:
         return f"{self.workers} worker process{'es' if self.workers != 1 else ''}"
@@ -86,48 +162,44 @@ class LocalBackend:
         todo = list(reversed(points))
         with single_threaded_env():  # held while the pool runs: it starts its processes as work arrives
             while todo:
-                yield from self._one_pool(by_name, todo)
+                lost = yield from self._one_pool(by_name, todo, self.workers)
+                yield from self._isolate(by_name, lost)
 
-    def _strike(self, jobs: dict[str, Job], p: dict, todo: list[dict]) -> dict | None:
-        """A run lost with its worker: tried again once, then a failed row."""
-        n = self._strikes[p["run_id"]] = self._strikes.get(p["run_id"], 0) + 1
-        if n >= 2:
-            return failed_point(jobs, p, _DIED)
-        todo.append(p)
-        return None
+    def _isolate(self, jobs: dict[str, Job], suspects: list[dict]) -> Iterator[dict]:
+        """The runs of a broken pool, each alone in a one-worker pool: one whose pool breaks again
+        killed its worker itself (a failed row); the others are rows as usual."""
+        todo = list(reversed(suspects))
+        while todo:
+            for p in (yield from self._one_pool(jobs, todo, 1)):
+                yield failed_point(jobs, p, _DIED)
 
-    def _one_pool(self, jobs: dict[str, Job], todo: list[dict]) -> Iterator[dict]:
-        """Runs ``todo`` on one pool until it is done or the pool breaks."""
+    def _one_pool(self, jobs: dict[str, Job], todo: list[dict], width: int) -> Generator[dict, None, list[dict]]:
+        """Runs ``todo`` on one pool of ``width`` workers until it is done or the pool breaks; returns
+        the runs that were in flight when it broke (none when it did not)."""
         before = set(mp.active_children())
-        pool = ProcessPoolExecutor(max_workers=max(1, min(self.workers, len(todo))),
+        pool = ProcessPoolExecutor(max_workers=max(1, min(width, len(todo))),
                                    mp_context=mp.get_context("spawn"), initializer=_init, initargs=(jobs,))
         inflight: dict[Any, dict] = {}
         try:
             while todo or inflight:
-                while todo and len(inflight) < self.workers:
+                while todo and len(inflight) < width:
                     p = todo.pop()
                     inflight[pool.submit(_execute, p)] = p
                 done, _ = wait(inflight, return_when=FIRST_COMPLETED)
-                broken = False
+                lost: list[dict] = []
                 for f in done:
                     p = inflight.pop(f)
                     try:
                         yield f.result()
                     except BrokenProcessPool:
-                        broken = True
-                        row = self._strike(jobs, p, todo)
-                        if row is not None:
-                            yield row
+                        lost.append(p)
                     except Exception as exc:  # e.g. a result that would not unpickle
                         yield failed_point(jobs, p, f"{type(exc).__name__}: {exc}")
-                if broken:  # the rest of the broken pool's runs: try again on a new one
-                    for p in inflight.values():
-                        row = self._strike(jobs, p, todo)
-                        if row is not None:
-                            yield row
+                if lost:  # every run still in flight went down with the pool
+                    lost += inflight.values()
                     inflight.clear()
-                    pool.shutdown(wait=False, cancel_futures=True)
-                    return
+                    pool.shutdown(wait=True, cancel_futures=True)
+                    return lost
         except BaseException:  # interrupted (Ctrl-C, SIGTERM) or the consumer stopped: stop the workers now
             for proc in set(mp.active_children()) - before:
                 with contextlib.suppress(Exception):
@@ -135,3 +207,25 @@ class LocalBackend:
             pool.shutdown(wait=True, cancel_futures=True)  # joined: its queues' semaphores are released
             raise
         pool.shutdown(wait=True, cancel_futures=True)
+        return []
+
+
+class InProcessBackend:
+    """Runs the points one after the other in this process (``why``: for the sweep's first line)."""
+
+    name = "local"
+
+    def __init__(self, why: str) -> None:
+        self.why = why
+
+    def describe(self) -> str:
+        return f"this process, one run at a time ({self.why})"
+
+    def rows(self, jobs: Jobs, points: list[dict]) -> Iterator[dict]:
+        from atls.sweep import worker
+
+        try:
+            for p in points:
+                yield execute_point(jobs, p)
+        finally:
+            worker.forget_prepared()  # the robots and scalers of the runs: not kept in the caller's process

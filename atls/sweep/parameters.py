@@ -13,6 +13,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Callable
 
+from atls.config import SCALE_RANGE
 from atls.noise import NoiseSpec
 from atls.robots import Limits
 
@@ -83,6 +84,8 @@ class Parameter:
     lower_ok: bool = False
     prepares: bool = False
     default: float = 1.0
+    upper: float = SCALE_RANGE[1]
+    """The largest factor: beyond a thousandfold the variant measures nothing of the scaler."""
 
 
 PARAMETERS: tuple[Parameter, ...] = (

@@ -4,6 +4,12 @@ Workers resolve scaler, path and time-law names as the driver does
 (:mod:`atls.registry`), and read built-in models and experiments from the
 installed package, so the nodes need atls (and any plugin a config names)
 installed; nothing is shipped from the source tree.
+
+Each task runs in a Ray worker process of its own, so a run that kills its worker
+(a plugin calling ``os._exit``) takes no other run with it; Ray runs it once more
+(``max_retries=1``), then it is a failed row ("Ray: WorkerCrashedError: ...") that a
+resumed sweep does not retry.  A task Ray lost for a reason of its own (a node that
+died, an object lost) is a failed row with ``retry`` set: a resumed sweep runs it again.
 """
 
 from __future__ import annotations
@@ -53,6 +59,14 @@ def _ray_execute(jobs: dict[str, Job], p: dict[str, Any]) -> dict[str, Any]:
     return execute_point(jobs, p)
 
 
+def _own_failure(ray, exc: BaseException) -> bool:
+    """Whether Ray failed the task for the run's own doing (its worker crashed on each try, or the task
+    raised), not for the cluster's."""
+    own = tuple(t for t in (getattr(ray.exceptions, n, None) for n in ("WorkerCrashedError", "RayTaskError"))
+                if isinstance(t, type))
+    return isinstance(exc, own)
+
+
 class RayBackend:
     """Ray tasks, ``workers`` in flight (default: the cluster's CPUs)."""
 
@@ -85,7 +99,8 @@ class RayBackend:
                             yield ray.get(ref)
                         except Exception as exc:  # the task's worker died, or Ray failed it
                             first = str(exc).splitlines()[0] if str(exc) else ""
-                            yield failed_point(by_name, p, f"Ray: {type(exc).__name__}: {first}")
+                            yield failed_point(by_name, p, f"Ray: {type(exc).__name__}: {first}",
+                                               retry=not _own_failure(ray, exc))
             finally:
                 for ref in inflight:
                     with contextlib.suppress(Exception):

@@ -6,7 +6,8 @@ replaces a good one); ``read_table(path)`` gives the rows back as dicts, and
 types are inferred from the values (strings, booleans, integers, floats);
 ``options`` and other structured values are JSON strings.  The file's own metadata
 (``read_metadata``) says what produced it: the experiment, its config hash, the
-versions of atls and the libraries, the filter core.
+versions of atls and the libraries, the filter core; a run table (sweep, bench) also its
+format (:data:`TABLE_FORMAT`, ``table_format``), which a resumed sweep checks.
 """
 
 from __future__ import annotations
@@ -20,14 +21,18 @@ import pyarrow.parquet as pq
 
 from atls.outputs import atomic_path
 
-__all__ = ["TABLE_NAME", "TIMING_COLUMNS", "STRING_COLUMNS", "write_table", "read_table", "read_metadata"]
+__all__ = ["TABLE_NAME", "TIMING_COLUMNS", "STRING_COLUMNS", "TABLE_FORMAT", "write_table", "read_table",
+           "read_metadata"]
 
 _META_KEY = b"atls"
 
 TABLE_NAME = "runs.parquet"
+TABLE_FORMAT = 2
+"""The format of a run table's rows: 2 records each row's ``settings`` and ``retry`` (1, unrecorded:
+the rows of atls before them, which a resumed sweep cannot check and refuses)."""
 TIMING_COLUMNS = ("wall_s", "realtime_factor")
 """Columns that depend on the machine, not on the run's parameters."""
-STRING_COLUMNS = frozenset({"run_id", "config_hash", "status", "error", "scaler", "name", "options",
+STRING_COLUMNS = frozenset({"run_id", "config_hash", "settings", "status", "error", "scaler", "name", "options",
                             "noise_kind", "warnings", "filter_core"})
 
 

@@ -15,6 +15,13 @@ its scaler timed (:class:`atls.compare.TimedScaler`) and its row gets the column
 its job's ``figures`` function (``module:attribute``, called as
 ``figures(result, timed, prepared) -> dict``): what ``atls bench`` needs of a
 noise-free run beyond its metrics.
+
+A row records what makes its result beyond its grid point (:func:`settings`: the
+template run, the scaler's effective options, the base noise of a noisy run) in its
+``settings`` column, so that a resumed sweep can tell a row of other settings from one
+it would make.  A failed row whose failure was not the run's own (the infrastructure's:
+a lost Ray node, say) has ``retry`` set: a resumed sweep runs it again.  A run that
+raises ``SystemExit`` (a plugin calling ``sys.exit``) is a failed row like any other.
 """
 
 from __future__ import annotations
@@ -32,7 +39,7 @@ from atls.noise import NoiseSpec
 from atls.sweep.parameters import GRID_ORDER, PARAMETERS, Variant
 
 __all__ = ["Job", "Jobs", "JOB_KEY", "as_jobs", "job_of", "execute", "execute_point", "execute_with_result",
-           "failed_row", "failed_point", "variant", "forget_prepared"]
+           "failed_row", "failed_point", "variant", "forget_prepared", "settings", "SETTINGS_KEYS"]
 
 JOB_KEY = "experiment"
 """The key of a point that names its job in a mapping of jobs (and the column of its row)."""
@@ -96,6 +103,32 @@ def _prepared(job: Job, experiment: Experiment, key: tuple):
     return _PREPARED[full]
 
 
+def _options(job: Job, scaler: str) -> dict[str, Any]:
+    """The options a run of ``scaler`` gets: the template run's (for its own scaler) and the sweep's."""
+    options = dict(job.base.options) if scaler == job.base.scaler else {}
+    options.update(job.options.get(scaler, {}))
+    return options
+
+
+SETTINGS_KEYS = {"run": "sweep.run", "options": "sweep.options.{scaler}", "noise": "sweep.noise"}
+"""The parts of :func:`settings`, and the config key that sets each (for a refused resume's message)."""
+
+
+def settings(job: Job, p: dict[str, Any]) -> str:
+    """What makes the result of point ``p`` beyond its grid point and the job's config hash, as a
+    canonical JSON string: the template run, the scaler's effective options and the base noise of a
+    noisy run (its seed is the point's)."""
+    from atls import scalers
+
+    try:
+        options: Any = scalers.effective(p["scaler"], _options(job, p["scaler"]))
+    except Exception:  # a variant that cannot run: its row says so; its settings are the options given
+        options = _options(job, p["scaler"])
+    b = job.base_noise
+    noise = None if p["seed"] is None or b is None else {k: v for k, v in b.as_dict().items() if k != "seed"}
+    return json.dumps({"run": job.base.name, "options": options, "noise": noise}, sort_keys=True, default=str)
+
+
 def variant(job: Job, p: dict[str, Any]):
     """The experiment, run spec and prepared experiment of grid point ``p``; a variant the config
     check refuses (say an arm that cannot hold itself under the scaled torques) raises its ConfigError."""
@@ -107,8 +140,7 @@ def variant(job: Job, p: dict[str, Any]):
         param.apply(v, p[param.name])
     if v.noise is not None:
         v.noise = NoiseSpec(v.noise.kind, v.noise.q_pp, v.noise.qdot_pp, int(p["seed"]), v.noise.nan_rate)
-    options = dict(job.base.options) if p["scaler"] == job.base.scaler else {}
-    options.update(job.options.get(p["scaler"], {}))
+    options = _options(job, p["scaler"])
     from atls import scalers
 
     spec = RunSpec(job.base.name, p["scaler"], scalers.effective(p["scaler"], options), v.noise,
@@ -131,7 +163,8 @@ def _point_columns(job: Job, p: dict[str, Any]) -> dict[str, Any]:
     row: dict[str, Any] = {"run_id": p["run_id"]}
     if JOB_KEY in p:
         row[JOB_KEY] = p[JOB_KEY]
-    row.update(config_hash=job.config_hash, status="ok", error=None, seed=p["seed"])
+    row.update(config_hash=job.config_hash, settings=settings(job, p), status="ok", error=None, retry=False,
+               seed=p["seed"])
     for k in GRID_ORDER:
         row[k] = p[k]
     b = job.base_noise
@@ -143,10 +176,11 @@ def _point_columns(job: Job, p: dict[str, Any]) -> dict[str, Any]:
     return row
 
 
-def failed_row(job: Job, p: dict[str, Any], error: str) -> dict[str, Any]:
-    """The row of a point that could not run."""
+def failed_row(job: Job, p: dict[str, Any], error: str, retry: bool = False) -> dict[str, Any]:
+    """The row of a point that could not run (``retry``: not for a reason of its own; a resumed
+    sweep runs it again)."""
     row = _point_columns(job, p)
-    row["status"], row["error"] = "failed", error
+    row["status"], row["error"], row["retry"] = "failed", error, retry
     return row
 
 
@@ -158,9 +192,9 @@ def _judge(row: dict[str, Any]) -> None:
         row["status"], row["error"] = "failed", "NaN or inf in the logged signals"
 
 
-def failed_point(jobs: Jobs, p: dict[str, Any], error: str) -> dict[str, Any]:
-    """The row of a point of ``jobs`` that could not run (its worker died, say)."""
-    return failed_row(job_of(jobs, p), p, error)
+def failed_point(jobs: Jobs, p: dict[str, Any], error: str, retry: bool = False) -> dict[str, Any]:
+    """The row of a point of ``jobs`` that could not run (its worker died, say; see :func:`failed_row`)."""
+    return failed_row(job_of(jobs, p), p, error, retry)
 
 
 def _run(job: Job, p: dict[str, Any], prepared, spec) -> tuple[Any, dict[str, Any]]:
@@ -179,24 +213,29 @@ def _run(job: Job, p: dict[str, Any], prepared, spec) -> tuple[Any, dict[str, An
 def execute_with_result(job: Job, p: dict[str, Any]) -> tuple[dict[str, Any], Any]:
     """Run one grid point; return its table row and its :class:`~atls.run.RunResult` (``None`` when
     it could not run).  Never raises (a failure is a row too)."""
+    from atls.run import run_warnings
     from atls.summary import summary_row
 
     row = _point_columns(job, p)
     caught: list = []
     result = None
     try:
-        ev, spec, prepared = variant(job, p)
+        with warnings.catch_warnings():  # the experiment's: the sweep gave them when it checked it, once
+            warnings.simplefilter("ignore")
+            ev, spec, prepared = variant(job, p)
         row["options"] = _scalar(spec.options)
         with warnings.catch_warnings(record=True) as caught:  # kept in the row, not printed over the progress bar
             warnings.simplefilter("always")
             result, extra = _run(job, p, prepared, spec)
+            for w in run_warnings(result, prepared):  # too slow for real time, not completed: in the row too
+                warnings.warn(w)
         for k, v in {**summary_row(result), **extra}.items():
             if k not in ("noise", "options", "scaler", "mass_scale", "friction_scale"):
                 row[k] = _scalar(v)
         _judge(row)
     except ConfigError as exc:  # the variant fails a check the config gets
         row["status"], row["error"] = "failed", f"refused by the config check: {exc.key}: {exc.message}"
-    except Exception as exc:  # a failed run is recorded, the sweep goes on
+    except (Exception, SystemExit) as exc:  # a failed run is recorded, the sweep goes on (sys.exit too)
         tb = traceback.extract_tb(exc.__traceback__)
         where = f" (at {Path(tb[-1].filename).name}:{tb[-1].lineno})" if tb else ""
         row["status"], row["error"] = "failed", f"{type(exc).__name__}: {exc}{where}"
