@@ -16,34 +16,84 @@ timestep, velocity_saturation), ``[controller]`` (kp, kv, torque_saturation),
 ``[path]``, ``[timelaw]``, one or more ``[[run]]`` tables (name, scaler,
 options, noise, mass_scale, friction_scale), and ``[sweep]`` (read by
 :mod:`atls.sweep`).
+
+Magnitudes: every number this module reads (a float key, each entry of a vector, each number
+of a path or time-law parameter, a URDF ``effort`` or ``velocity``) must be at most
+:data:`MAX_MAGNITUDE` (``1e12``, in the SI units of the key) in magnitude, else it is refused
+naming the key and the cap (a scaler's options are checked by their own declarations, the sweep
+factors by :mod:`atls.sweep`).  That is far beyond any robot (a torque of 1e12 N m, a gain of
+1e12, a path through a point 1e12 rad away), while the filter's own tested extremes are bounds
+of 1e9: past the cap the arithmetic of the KBE, the controller and the plant (squares and
+products of such numbers, the sampled loop's eigenvalues) overflows or loses every digit, and a
+run would measure nothing.  Keys with a tighter meaningful range check it too (``mass_scale`` and
+``friction_scale``: :data:`SCALE_RANGE`; noise amplitudes against the robot's ranges, at prepare).
+
+Path and time-law parameters are checked by the constructor's annotations where it has them
+(``float``, ``int``, ``str``, ``bool``, ``Sequence[float]``, ``Sequence[Sequence[float]]``), else by
+the type of their default; a constructor that finds one parameter wrong raises :class:`ParamError`
+naming it, so that the error names ``path.<param>`` or ``timelaw.<param>``.
 """
 
 from __future__ import annotations
 
+import collections.abc
 import dataclasses
 import inspect
 import math
 import re
 import tomllib
+import types
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from atls import data
-from atls.errors import ConfigError
+from atls.errors import AtlsWarning, ConfigError
 from atls.noise import NoiseSpec
 
-__all__ = ["ConfigError", "Experiment", "RunSpec", "KindSpec", "UrdfOptions", "load_experiment", "parse_experiment",
-           "resolve_config", "check_name", "noise_spec", "read_toml", "INTEGRATORS", "MAX_SAMPLES", "NAME_PATTERN"]
+__all__ = ["ConfigError", "ConfigWarning", "Experiment", "RunSpec", "KindSpec", "UrdfOptions", "load_experiment",
+           "parse_experiment", "resolve_config", "check_name", "noise_spec", "read_toml", "physics_steps_problem",
+           "INTEGRATORS", "MAX_SAMPLES", "MIN_SAMPLES", "MAX_PHYSICS_STEPS", "SCALE_RANGE", "NAME_PATTERN",
+           "MAX_MAGNITUDE", "ParamError", "magnitude_problem"]
 
 INTEGRATORS = ("RK4", "EULER", "IMPLICIT", "IMPLICITFAST")
 MAX_SAMPLES = 10_000_000
 """Most control samples of one run (a run keeps its log in memory)."""
 
+MIN_SAMPLES = 10
+"""Fewest control samples a run must cover (``experiment.duration / experiment.sample_time``): with
+fewer, nothing moves and every error reads 0."""
+
+MAX_PHYSICS_STEPS = 100_000_000
+"""Most physics steps of one run (``experiment.duration / plant.timestep``): about 10 us each under
+RK4 on a small arm, so 1e8 is a quarter of an hour per run; a finer timestep is refused, not started."""
+
+SCALE_RANGE = (1e-3, 1e3)
+"""The model mismatch factors ``mass_scale`` and ``friction_scale`` (> 0) allowed: beyond it the
+controller's model has nothing to do with the plant's and the run measures nothing of the scaler."""
+
+MAX_MAGNITUDE = 1e12
+"""The largest magnitude of any number in a config (SI units): see the module text."""
+
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
 """Experiment and run names: portable file and entity names (letters, digits, ``. _ -``, not first)."""
 
 SECTIONS = ("experiment", "robot", "plant", "controller", "path", "timelaw", "run", "sweep", "expected")
+
+
+class ParamError(ValueError):
+    """A path or time-law constructor's complaint about one of its parameters: ``param`` is the
+    parameter's name (the key under ``[path]`` or ``[timelaw]``), ``message`` what is wrong."""
+
+    def __init__(self, param: str, message: str) -> None:
+        super().__init__(f"{param}: {message}")
+        self.param, self.message = param, message
+
+
+class ConfigWarning(AtlsWarning):
+    """A config that runs but probably not as meant (a duration shorter than the time-law, noise that
+    drops most samples, seeds nothing uses)."""
 
 
 @dataclass(frozen=True)
@@ -129,6 +179,17 @@ def _finite_number(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
 
+def magnitude_problem(values: Any) -> str | None:
+    """Why a finite number (or each of a list of them) is refused: beyond :data:`MAX_MAGNITUDE` in
+    magnitude; ``None`` when every one is within it."""
+    xs = values if isinstance(values, (list, tuple)) else [values]
+    worst = max((abs(float(x)) for x in xs), default=0.0)
+    if worst <= MAX_MAGNITUDE:
+        return None
+    return (f"must be at most {MAX_MAGNITUDE:g} in magnitude (the cap on every number of a config: beyond it "
+            f"the arithmetic of the KBE and the plant cannot be trusted), got {worst:g}")
+
+
 class _Reader:
     """The keys of one table, read with their types; ``done()`` refuses the keys never read."""
 
@@ -163,12 +224,18 @@ class _Reader:
             v = float(v)
             if positive and v <= 0:
                 raise self.error(k, f"must be > 0, got {v}")
+            too_large = magnitude_problem(v)
+            if too_large:
+                raise self.error(k, too_large)
         if kind == "vector":
             if not isinstance(v, list) or not v or not all(_finite_number(x) for x in v):
                 raise self.error(k, f"must be a non-empty list of finite numbers, got {v!r}")
             v = tuple(float(x) for x in v)
             if positive and any(x <= 0 for x in v):
                 raise self.error(k, f"every entry must be > 0, got {list(v)}")
+            too_large = magnitude_problem(v)
+            if too_large:
+                raise self.error(k, "every entry " + too_large)
         return v
 
     def done(self) -> None:
@@ -197,10 +264,58 @@ def check_name(file: Path | str, key: str, name: str) -> str:
 # --- kinds (paths, time-laws) -----------------------------------------------------
 
 
-def _param_problem(v: Any, default: Any) -> str | None:
-    """Why ``v`` cannot be a path or time-law parameter whose default is ``default``
-    (numbers finite, lists of finite numbers or of such lists, a string where the
-    default is one, an integer where the default is one); ``None`` when it can."""
+def _shape(annotation: Any) -> str | None:
+    """The shape a parameter's annotation asks for: ``number`` (``float``), ``integer``, ``string``,
+    ``bool``, ``vector`` (``Sequence[float]``) or ``vectors`` (``Sequence[Sequence[float]]``), an
+    optional one (``X | None``) as ``X``; ``None`` for any other annotation."""
+    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
+    if origin in (typing.Union, types.UnionType):
+        rest = [a for a in args if a is not type(None)]
+        return _shape(rest[0]) if len(rest) == 1 else None
+    simple = {float: "number", int: "integer", str: "string", bool: "bool"}
+    if annotation in simple:
+        return simple[annotation]
+    if origin in (collections.abc.Sequence, list, tuple) and args and (len(args) == 1 or args[1] is Ellipsis):
+        return {"number": "vector", "vector": "vectors"}.get(_shape(args[0]) or "")
+    return None
+
+
+def _numbers(x: Any) -> list[Any]:
+    """The numbers of a number or of (nested) lists of them, flattened."""
+    return [y for e in x for y in _numbers(e)] if isinstance(x, list) else [x]
+
+
+def _shape_problem(v: Any, shape: str) -> str | None:
+    """Why ``v`` is not of ``shape`` (see :func:`_shape`) or holds a number beyond the cap; ``None``
+    when it is fine."""
+    def vector(x: Any) -> bool:
+        return isinstance(x, list) and bool(x) and all(_finite_number(e) for e in x)
+
+    ok, wanted = {
+        "string": (isinstance(v, str), "a string"),
+        "bool": (isinstance(v, bool), "true or false"),
+        "integer": (isinstance(v, int) and not isinstance(v, bool), "an integer"),
+        "number": (_finite_number(v), "a finite number"),
+        "vector": (vector(v), "a non-empty list of finite numbers"),
+        "vectors": (isinstance(v, list) and bool(v) and all(vector(e) for e in v),
+                    "a non-empty list of non-empty lists of finite numbers"),
+    }[shape]
+    if not ok:
+        return f"must be {wanted}, got {v!r}"
+    if shape in ("number", "vector", "vectors"):
+        problem = magnitude_problem(_numbers(v))
+        return problem if shape == "number" or not problem else "every entry " + problem
+    return None
+
+
+def _param_problem(v: Any, default: Any, annotation: Any = None) -> str | None:
+    """Why ``v`` cannot be a path or time-law parameter annotated ``annotation`` (see :func:`_shape`)
+    whose default is ``default``: without a known annotation, numbers finite, lists of finite
+    numbers or of such lists, a string where the default is one, an integer where the default is
+    one; every number within :data:`MAX_MAGNITUDE`.  ``None`` when it can."""
+    shape = _shape(annotation)
+    if shape is not None:
+        return _shape_problem(v, shape)
 
     def finite_numbers(x) -> bool:
         if isinstance(x, list):
@@ -212,12 +327,20 @@ def _param_problem(v: Any, default: Any) -> str | None:
     if isinstance(default, int) and not isinstance(default, bool):
         return None if isinstance(v, int) and not isinstance(v, bool) else f"must be an integer, got {v!r}"
     if isinstance(default, float):
-        return None if _finite_number(v) else f"must be a finite number, got {v!r}"
+        return _shape_problem(v, "number")
     if isinstance(v, (str, bool)):
         return None
     if not finite_numbers(v):
         return f"must be a finite number or a list of finite numbers, got {v!r}"
-    return None
+    return magnitude_problem(_numbers(v))
+
+
+def _annotations(cls: Any) -> dict[str, Any]:
+    """The evaluated annotations of a kind's constructor (none where they cannot be evaluated)."""
+    try:
+        return typing.get_type_hints(cls.__init__ if isinstance(cls, type) else cls)
+    except Exception:  # a plugin's annotation that does not evaluate: its defaults decide
+        return {}
 
 
 def _kind(file: Path, reader: _Reader, registry) -> KindSpec:
@@ -235,13 +358,14 @@ def _kind(file: Path, reader: _Reader, registry) -> KindSpec:
     except (TypeError, ValueError):
         raise reader.error("kind", f"{kind!r} is not a class or function that takes keyword arguments") from None
     params: dict[str, Any] = {}
+    hints = _annotations(cls)
     reserved = {"robot"} if getattr(cls, "needs_robot", False) else set()
     for pname, p in sig.parameters.items():
         if pname in reserved or p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
             continue
         if pname in reader.table:
             reader.used.add(pname)
-            problem = _param_problem(reader.table[pname], p.default)
+            problem = _param_problem(reader.table[pname], p.default, hints.get(pname))
             if problem:
                 raise reader.error(pname, problem)
             params[pname] = reader.table[pname]
@@ -303,6 +427,13 @@ def _run(file: Path, i: int, table: Any) -> RunSpec:
     friction_scale = rr.get("friction_scale", "float", 1.0)
     if friction_scale < 0:
         raise rr.error("friction_scale", f"must be >= 0, got {friction_scale}")
+    lo, hi = SCALE_RANGE
+    if not lo <= mass_scale <= hi:
+        raise rr.error("mass_scale", f"must be in [{lo:g}, {hi:g}] (the controller's masses over the plant's), "
+                       f"got {mass_scale:g}")
+    if friction_scale > hi:
+        raise rr.error("friction_scale", f"must be in [0, {hi:g}] (the controller's friction over the plant's), "
+                       f"got {friction_scale:g}")
     rr.done()
     return RunSpec(name, scaler, options, noise, mass_scale, friction_scale)
 
@@ -347,10 +478,13 @@ def _urdf_options(rb: _Reader) -> UrdfOptions:
     per_joint: dict[str, tuple[tuple[str, float], ...]] = {}
     for k in ("effort", "velocity"):
         if k in rb.table:
-            table = rb.get(k, "table")
-            if not table or any(not _finite_number(x) or x <= 0 for x in table.values()):
-                raise rb.error(k, f"must be a table of joint names to numbers > 0, like {{ joint1 = 10.0 }}, "
-                               f"got {table!r}")
+            rb.used.add(k)
+            table = rb.table[k]
+            if not isinstance(table, dict) or not table or any(
+                    not _finite_number(x) or not 0 < x <= MAX_MAGNITUDE for x in table.values()):
+                by_name = " (by joint name, not a list in joint order)" if isinstance(table, list) else ""
+                raise rb.error(k, f"must be a table of joint names to numbers in (0, {MAX_MAGNITUDE:g}], like "
+                               f"{k} = {{ joint1 = 10.0, joint2 = 5.0 }}{by_name}, got {table!r}")
             per_joint[k] = tuple((name, float(x)) for name, x in table.items())
     return UrdfOptions(fixed, rb.get("tool_frame", "str", None), per_joint.get("effort", ()),
                        per_joint.get("velocity", ()))
@@ -436,8 +570,14 @@ def parse_experiment(file: Path | str, doc: dict) -> Experiment:
     if duration / sample_time > MAX_SAMPLES:
         raise ex.error("duration", f"{duration} s at {sample_time} s per sample is more than {MAX_SAMPLES:.0e} "
                        "samples (the log is kept in memory)")
+    if duration < MIN_SAMPLES * sample_time * (1 - 1e-9):
+        raise ex.error("duration", f"{duration:g} s is less than {MIN_SAMPLES} samples of experiment.sample_time "
+                       f"({sample_time:g} s): a run must cover at least {MIN_SAMPLES * sample_time:g} s")
     model, limits, urdf = _robot(file, doc)
     integrator, timestep, velocity_saturation = _plant(file, doc)
+    problem = physics_steps_problem(duration, timestep) if timestep is not None else None
+    if problem:
+        raise ConfigError(file, "plant.timestep", problem)
     kp, kv, torque_saturation = _controller(file, doc)
     path = _kind(file, _section(file, doc, "path"), paths.KINDS)
     timelaw = _kind(file, _section(file, doc, "timelaw"), timelaws.KINDS)
@@ -448,6 +588,16 @@ def parse_experiment(file: Path | str, doc: dict) -> Experiment:
         torque_saturation=torque_saturation, path=path, timelaw=timelaw, runs=_runs(file, doc), raw=doc,
         urdf=urdf,
     )
+
+
+def physics_steps_problem(duration: float, timestep: float) -> str | None:
+    """Why a run of ``duration`` at ``timestep`` per physics step is refused (more than
+    :data:`MAX_PHYSICS_STEPS` steps), or ``None``."""
+    steps = duration / timestep
+    if steps <= MAX_PHYSICS_STEPS:
+        return None
+    return (f"{timestep:g} s per physics step makes {steps:.3g} steps for experiment.duration = {duration:g} s, "
+            f"more than {MAX_PHYSICS_STEPS:.0e} per run (hours of simulation): use a coarser timestep")
 
 
 def resolve_config(ref: str | Path) -> Path:

@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import bisect
 import math
-from typing import Protocol
+from typing import Any, Protocol, Sequence
 
 import numpy as np
 
+from atls.config import ParamError
 from atls.registry import Registry
 
 __all__ = ["Path", "Ellipse", "JointSpline", "joint_reference", "points_along", "KINDS"]
@@ -43,14 +44,16 @@ class Ellipse:
     unit = "rad"
     """x is an angle."""
 
-    def __init__(self, center, cos, sin, x_start: float = 0.0, x_end: float = 2 * math.pi) -> None:
-        c = np.asarray(center, dtype=float)
-        a = np.asarray(cos, dtype=float)
-        b = np.asarray(sin, dtype=float)
-        if not (c.shape == a.shape == b.shape) or c.ndim != 1:
-            raise ValueError("center, cos and sin must be vectors of one length")
-        if not x_end > x_start:
-            raise ValueError(f"x_end ({x_end}) must be greater than x_start ({x_start})")
+    def __init__(self, center: Sequence[float], cos: Sequence[float], sin: Sequence[float], x_start: float = 0.0,
+                 x_end: float = 2 * math.pi) -> None:
+        vectors = {name: vector(name, v) for name, v in (("center", center), ("cos", cos), ("sin", sin))}
+        sizes = {name: v.size for name, v in vectors.items()}
+        if len(set(sizes.values())) > 1:
+            odd = odd_one_out(sizes)
+            raise ParamError(odd, f"has {sizes[odd]} entries, " + ", ".join(
+                f"{k} {n}" for k, n in sizes.items() if k != odd) + ": center, cos and sin need one entry per joint")
+        check_x_range(x_start, x_end)
+        c, a, b = vectors["center"], vectors["cos"], vectors["sin"]
         self.n = c.size
         self.x_start = float(x_start)
         self.x_end = float(x_end)
@@ -70,6 +73,32 @@ class Ellipse:
         w[2, 1] = -cx
         w[2, 2] = -sx
         return np.matmul(w, self._m, out=out)
+
+
+def vector(name: str, v: Any) -> np.ndarray:
+    """Parameter ``name`` as a vector of floats; a :class:`~atls.config.ParamError` naming it when it
+    is not a flat list of numbers."""
+    try:
+        out = np.asarray(v, dtype=float)
+    except (TypeError, ValueError):
+        raise ParamError(name, f"must be a list of numbers, got {v!r}") from None
+    if out.ndim != 1 or out.size == 0:
+        raise ParamError(name, f"must be a non-empty list of numbers, got {v!r}")
+    return out
+
+
+def odd_one_out(sizes: dict[str, int]) -> str:
+    """The parameter whose size differs from the others' (the first when no size is shared)."""
+    names = list(sizes)
+    return next((k for k in names if sum(n == sizes[k] for n in sizes.values()) == 1
+                 and len(set(sizes.values()) - {sizes[k]}) == 1), names[0])
+
+
+def check_x_range(x_start: float, x_end: float) -> None:
+    """``x_end > x_start``, else a ValueError naming both (a relation of two keys: the error is the
+    section's)."""
+    if not x_end > x_start:
+        raise ValueError(f"x_end ({x_end}) must be greater than x_start ({x_start})")
 
 
 def joint_reference(
@@ -104,16 +133,14 @@ class JointSpline:
     are exact; past the ends it continues with its end polynomials.
     """
 
-    def __init__(self, waypoints, x_end: float = 1.0, bc: str = "clamped", x_start: float = 0.0) -> None:
+    def __init__(self, waypoints: Sequence[Sequence[float]], x_end: float = 1.0, bc: str = "clamped",
+                 x_start: float = 0.0) -> None:
         from scipy.interpolate import CubicSpline
 
-        w = np.asarray(waypoints, dtype=float)
-        if w.ndim != 2 or w.shape[0] < 2:
-            raise ValueError("waypoints must be a list of at least two joint vectors")
-        if not x_end > x_start:
-            raise ValueError(f"x_end ({x_end}) must be greater than x_start ({x_start})")
+        w = waypoint_matrix(waypoints)
+        check_x_range(x_start, x_end)
         if bc not in ("clamped", "natural", "not-a-knot"):
-            raise ValueError(f"bc must be 'clamped', 'natural' or 'not-a-knot', got {bc!r}")
+            raise ParamError("bc", f"must be 'clamped', 'natural' or 'not-a-knot', got {bc!r}")
         if bc == "not-a-knot" and w.shape[0] < 4:
             bc = "natural"
         self.n = w.shape[1]
@@ -142,6 +169,25 @@ class JointSpline:
         w[1, 1] = 2.0 * d
         w[2, 0] = 6.0 * d
         return np.matmul(w, self._c[i], out=out)
+
+
+def waypoint_matrix(waypoints: Any) -> np.ndarray:
+    """The waypoints as an ``(m, n)`` array, ``m >= 2``; a :class:`~atls.config.ParamError` on
+    ``waypoints`` for anything else (a ragged list: waypoints of different lengths)."""
+    rows = waypoints if isinstance(waypoints, (list, tuple, np.ndarray)) else None
+    if rows is not None and len(rows) and all(np.ndim(r) == 1 for r in rows):
+        lengths = [len(r) for r in rows]
+        if len(set(lengths)) > 1:
+            i = next(i for i, n in enumerate(lengths) if n != lengths[0])
+            raise ParamError("waypoints", f"waypoint {i} has {lengths[i]} joints, waypoint 0 has {lengths[0]}: every "
+                             "waypoint needs one entry per joint")
+    try:
+        w = np.asarray(waypoints, dtype=float)
+    except (TypeError, ValueError):
+        w = None
+    if w is None or w.ndim != 2 or w.shape[0] < 2 or w.shape[1] == 0:
+        raise ParamError("waypoints", f"must be a list of at least two joint vectors, got {waypoints!r}")
+    return w
 
 
 def _builtin_kinds(registry: Registry) -> None:

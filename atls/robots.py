@@ -15,6 +15,7 @@ joint damping (RNEA itself ignores damping).
 from __future__ import annotations
 
 import copy
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,7 +34,7 @@ from atls.model_checks import (
 from atls.urdf import Overrides
 
 __all__ = ["Limits", "LimitsError", "Robot", "UrdfSource", "InverseDynamics", "load_robot", "VELOCITY_LIMIT_NUMERIC",
-           "CLOCK_SENSOR"]
+           "CLOCK_SENSOR", "library_reason"]
 
 VELOCITY_LIMIT_NUMERIC = "atls_velocity_limit"
 """Name of the MJCF ``<custom><numeric>`` holding the joint velocity bounds."""
@@ -228,6 +229,32 @@ def _add_clock(spec: mujoco.MjSpec) -> None:
     sensor = spec.add_sensor()
     sensor.type = mujoco.mjtSensor.mjSENS_CLOCK
     sensor.name = CLOCK_SENSOR
+
+
+_ELEMENT = re.compile(r"^Element (?:name )?'([^']*)'(?:, id \d+)?(?:, line (\d+))?")
+_FUSED = "The static bodies of the spec were fused before this error"
+
+
+def library_reason(exc: BaseException) -> str:
+    """One line of what MuJoCo (or Pinocchio) said when a model could not be loaded.
+
+    MuJoCo's compile errors span lines: the reason (``Error: mass and inertia of moving bodies must
+    be larger than mjMINVAL``), the element (``Element name 'l1', id 1, line 6``) and, for a spec,
+    a notice that static bodies were fused.  The reason and the element are kept, the notice
+    dropped; a text of another shape gives its last line.
+    """
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip() and not ln.strip().startswith(_FUSED)]
+    if not lines or not lines[0].startswith(("Error:", "XML Error:")):
+        return lines[-1] if lines else type(exc).__name__
+    reason = lines[0].removeprefix("Error:").strip()
+    for line in lines[1:]:
+        m = _ELEMENT.match(line)
+        if m and m[1]:
+            what = "body" if "bodies" in reason or "body" in reason else "element"
+            reason += f" ({what} {m[1]!r}" + (f", line {m[2]}" if m[2] else "") + ")"
+        elif m and m[2]:
+            reason += f" (line {m[2]})"
+    return reason
 
 
 def _is_urdf(path: Path) -> bool:

@@ -13,13 +13,18 @@ measures.
 from __future__ import annotations
 
 import math
+from typing import Sequence
 
 import numpy as np
 import pinocchio as pin
 
-from atls.paths import JointSpline
+from atls.config import ParamError
+from atls.paths import JointSpline, check_x_range, vector
 
-__all__ = ["TaskEllipse", "TaskLine", "IKError", "solve_ik"]
+__all__ = ["TaskEllipse", "TaskLine", "IKError", "solve_ik", "MAX_SAMPLES"]
+
+MAX_SAMPLES = 100_000
+"""Most inverse-kinematics points of a task path (each one a solve, about 0.1 ms)."""
 
 
 class IKError(ValueError):
@@ -64,19 +69,22 @@ class _TaskPath(JointSpline):
     """Common part: IK along ``p(x)`` into a joint spline."""
 
     needs_robot = True
+    offset_keys: tuple[str, ...] = ()
+    """The parameters that set ``p(x) - p0`` (named when the inverse kinematics fails)."""
 
-    def __init__(self, robot, q_start, x_end: float, frame: str, orientation: str,
+    def __init__(self, robot, q_start: Sequence[float], x_end: float, frame: str, orientation: str,
                  samples: int) -> None:
         if orientation not in ("hold", "free"):
-            raise ValueError(f"orientation must be 'hold' or 'free', got {orientation!r}")
-        if samples < 8:
-            raise ValueError(f"samples must be at least 8, got {samples}")
+            raise ParamError("orientation", f"must be 'hold' or 'free', got {orientation!r}")
+        if not 8 <= samples <= MAX_SAMPLES:
+            raise ParamError("samples", f"must be in [8, {MAX_SAMPLES}], got {samples}")
+        check_x_range(0.0, x_end)
         pm = getattr(robot, "pin_model", robot)  # a Robot, or a Pinocchio model
         if not pm.existFrame(frame):
-            raise ValueError(f"the model has no frame {frame!r}")
-        q0 = np.asarray(q_start, dtype=float)
+            raise ParamError("frame", f"the model has no frame {frame!r}")
+        q0 = vector("q_start", q_start)
         if q0.shape != (pm.nq,):
-            raise ValueError(f"q_start must have {pm.nq} entries, got {q0.size}")
+            raise ParamError("q_start", f"must have {pm.nq} entries (one per joint), got {q0.size}")
         data = pm.createData()
         fid = pm.getFrameId(frame)
         pin.framesForwardKinematics(pm, data, q0)
@@ -90,7 +98,12 @@ class _TaskPath(JointSpline):
         q = q0
         for x in xs:
             target = pin.SE3(start.rotation, start.translation + self.offset(float(x)))
-            q = solve_ik(pm, data, fid, target, q, hold)
+            try:
+                q = solve_ik(pm, data, fid, target, q, hold)
+            except IKError as exc:
+                raise IKError(f"{exc} at x = {x:.4g}, {np.linalg.norm(self.offset(float(x))):.3g} m from the start "
+                              f"pose: {self._suspects()} may put the target out of the arm's reach (or move it too far "
+                              "between two samples)") from None
             qs.append(q)
         qs = np.array(qs)
         lo, hi = pm.lowerPositionLimit, pm.upperPositionLimit
@@ -102,6 +115,10 @@ class _TaskPath(JointSpline):
             raise IKError("the IK solution jumps between samples (a singularity or a branch change)")
         super().__init__(qs, x_end=float(x_end), bc="not-a-knot")
         self._pin = (pm, data, fid)
+
+    def _suspects(self) -> str:
+        keys = [*self.offset_keys, "q_start"]
+        return ", ".join(keys[:-1]) + " or " + keys[-1]
 
     def offset(self, x: float) -> np.ndarray:
         raise NotImplementedError
@@ -131,13 +148,12 @@ class TaskEllipse(_TaskPath):
 
     unit = "rad"
     """x is the ellipse's angle."""
+    offset_keys = ("a", "b")
 
-    def __init__(self, robot, q_start, a, b, x_end: float = 2 * math.pi, frame: str = "tool",
-                 orientation: str = "hold", samples: int = 241) -> None:
-        self.a = np.asarray(a, dtype=float)
-        self.b = np.asarray(b, dtype=float)
-        if self.a.shape != (3,) or self.b.shape != (3,):
-            raise ValueError("a and b must be 3-vectors")
+    def __init__(self, robot, q_start: Sequence[float], a: Sequence[float], b: Sequence[float],
+                 x_end: float = 2 * math.pi, frame: str = "tool", orientation: str = "hold",
+                 samples: int = 241) -> None:
+        self.a, self.b = _point("a", a), _point("b", b)
         super().__init__(robot, q_start, x_end, frame, orientation, samples)
 
     def offset(self, x: float) -> np.ndarray:
@@ -147,13 +163,21 @@ class TaskEllipse(_TaskPath):
 class TaskLine(_TaskPath):
     """End effector on the segment ``p(x) = p0 + displacement * x / x_end``."""
 
-    def __init__(self, robot, q_start, displacement, x_end: float = 1.0, frame: str = "tool",
-                 orientation: str = "hold", samples: int = 101) -> None:
-        self.displacement = np.asarray(displacement, dtype=float)
-        if self.displacement.shape != (3,):
-            raise ValueError("displacement must be a 3-vector")
+    offset_keys = ("displacement",)
+
+    def __init__(self, robot, q_start: Sequence[float], displacement: Sequence[float], x_end: float = 1.0,
+                 frame: str = "tool", orientation: str = "hold", samples: int = 101) -> None:
+        self.displacement = _point("displacement", displacement)
         self._x_end = float(x_end)
         super().__init__(robot, q_start, x_end, frame, orientation, samples)
 
     def offset(self, x: float) -> np.ndarray:
         return self.displacement * (x / self._x_end)
+
+
+def _point(name: str, v) -> np.ndarray:
+    """Parameter ``name`` as a 3-vector (a displacement in metres); a ParamError naming it else."""
+    p = vector(name, v)
+    if p.shape != (3,):
+        raise ParamError(name, f"must be a 3-vector (x, y, z in metres), got {p.size} entries")
+    return p

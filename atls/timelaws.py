@@ -11,6 +11,7 @@ import bisect
 import math
 from typing import Protocol, Sequence
 
+from atls.config import ParamError
 from atls.registry import Registry
 
 __all__ = ["TimeLaw", "PiecewisePolynomial", "Trapezoidal", "TimeLawInverse", "paper_timelaw", "KINDS"]
@@ -20,6 +21,9 @@ class TimeLaw(Protocol):
     t_end: float
     """Time at which ``r`` reaches its final value."""
     r_end: float
+    value_keys: tuple[str, ...]
+    """The parameters that set the values of ``r`` (named when ``r`` goes back or misses the path's
+    ends); optional, a plugin's time-law may leave it out."""
 
     def evaluate(self, t: float) -> tuple[float, float, float]:
         """``(r(t), rdot(t), rddot(t))``."""
@@ -35,6 +39,8 @@ class PiecewisePolynomial:
     its first value, after ``breaks[-1]`` at its last value.
     """
 
+    value_keys = ("coefficients", "scale")
+
     def __init__(
         self,
         breaks: Sequence[float],
@@ -42,12 +48,15 @@ class PiecewisePolynomial:
         scale: float = 1.0,
         time_scale: float = 1.0,
     ) -> None:
-        if len(breaks) != len(coefficients) + 1 or len(coefficients) == 0:
-            raise ValueError("breaks must have exactly one entry more than coefficients")
+        if len(coefficients) == 0:
+            raise ParamError("coefficients", "must be a non-empty list of segments (lists of numbers)")
+        if len(breaks) != len(coefficients) + 1:
+            raise ParamError("breaks", f"must have exactly one entry more than coefficients ({len(breaks)} breaks, "
+                             f"{len(coefficients)} segments)")
         if any(b1 <= b0 for b0, b1 in zip(breaks, breaks[1:])):
-            raise ValueError("breaks must be strictly increasing")
+            raise ParamError("breaks", "must be strictly increasing")
         if not (time_scale > 0 and math.isfinite(time_scale)):
-            raise ValueError("time_scale must be a finite positive number")
+            raise ParamError("time_scale", "must be a finite positive number")
         self.breaks = [float(b) for b in breaks]
         self.coefficients = [[float(c) * scale for c in seg] for seg in coefficients]
         self.time_scale = float(time_scale)
@@ -88,6 +97,8 @@ class Trapezoidal:
     Starts at ``t_start``.
     """
 
+    value_keys = ("start", "end")
+
     def __init__(
         self,
         end: float,
@@ -98,10 +109,11 @@ class Trapezoidal:
         t_start: float = 0.0,
     ) -> None:
         decel = accel if decel is None else decel
-        if not (velocity > 0 and accel > 0 and decel > 0):
-            raise ValueError("velocity, accel and decel must be positive")
-        if not end > start:
-            raise ValueError("end must be greater than start")
+        for name, v in (("velocity", velocity), ("accel", accel), ("decel", decel)):
+            if not v > 0:
+                raise ParamError(name, f"must be > 0, got {v}")
+        if not end > start:  # a relation of two keys: the error is the section's
+            raise ValueError(f"end ({end}) must be greater than start ({start})")
         self.start, self.end = float(start), float(end)
         d = self.end - self.start
         v = float(velocity)

@@ -20,8 +20,8 @@ import numpy as np
 
 from atls import robot_data
 
-__all__ = ["UrdfError", "UrdfJoints", "MOVING", "parse", "weld", "as_revolute", "read_joints", "joint_limits",
-           "override", "mesh_file"]
+__all__ = ["UrdfError", "UrdfJoints", "MOVING", "parse", "weld", "equal_limits", "as_revolute", "read_joints",
+           "joint_limits", "override", "mesh_file"]
 
 MOVING = ("revolute", "continuous", "prismatic")
 """The 1-DoF URDF joint types an atls robot may have (``fixed`` ones are welded)."""
@@ -63,7 +63,10 @@ def _joints(root: ET.Element) -> dict[str, ET.Element]:
 def weld(path: str | Path, fixed_joints: Sequence[str] = ()) -> str:
     """The URDF text with ``fixed_joints`` welded (type ``fixed``: the child stays at the joint's
     origin, position 0).  Every other joint must be revolute, continuous, prismatic or fixed, and
-    none may still mimic another (MuJoCo would couple it, Pinocchio not): weld it."""
+    none may still mimic another (MuJoCo would couple it, Pinocchio not): all that are not are named
+    in one :class:`UrdfError`.  A ``fixed`` joint's ``<mimic>`` couples nothing and is dropped; a
+    moving joint's equal lower and upper bounds (which MuJoCo ignores, with a printed warning) are
+    dropped too: the joint is unbounded in both simulators (:func:`equal_limits` names them)."""
     root = parse(path)
     joints = _joints(root)
     missing = [n for n in fixed_joints if n not in joints]
@@ -71,20 +74,60 @@ def weld(path: str | Path, fixed_joints: Sequence[str] = ()) -> str:
         raise UrdfError("fixed_joints", f"{path}: no joint {', '.join(map(repr, missing))}; "
                         f"its joints: {', '.join(joints)}")
     for name in fixed_joints:
-        j = joints[name]
-        j.set("type", "fixed")
-        for tag in _WELD_REMOVES:
-            for child in j.findall(tag):
-                j.remove(child)
-    for name, j in joints.items():
-        kind = j.get("type")
-        if kind not in MOVING + ("fixed",):
-            raise UrdfError("fixed_joints", f"{path}: joint {name!r} is {kind!r}; only revolute, continuous, "
-                            "prismatic and fixed joints are supported (weld it)")
-        mimic = j.find("mimic")
-        if mimic is not None:
-            raise UrdfError("fixed_joints", f"{path}: joint {name!r} mimics {mimic.get('joint')!r}: weld it")
+        _strip(joints[name], _WELD_REMOVES)
+        joints[name].set("type", "fixed")
+    for j in joints.values():
+        if j.get("type") == "fixed":
+            _strip(j, ("mimic",))
+    problems = _unsupported(joints)
+    if problems:
+        raise UrdfError("fixed_joints", f"{path}: joints atls cannot have as they are: "
+                        f"{'; '.join(problems.values())}; only revolute, continuous, prismatic and fixed "
+                        "joints that mimic none are supported: weld them ([robot] fixed_joints = "
+                        f"[{', '.join(map(repr, [*fixed_joints, *problems]))}])")
+    for name in equal_limits(root):
+        lim = joints[name].find("limit")
+        for k in ("lower", "upper"):
+            lim.attrib.pop(k, None)
     return ET.tostring(root, encoding="unicode")
+
+
+def _strip(j: ET.Element, tags: Sequence[str]) -> None:
+    for tag in tags:
+        for child in j.findall(tag):
+            j.remove(child)
+
+
+def _problem(j: ET.Element) -> str | None:
+    """Why joint ``j`` cannot be an atls joint as it is (``None``: it can)."""
+    kind = j.get("type")
+    if kind not in MOVING + ("fixed",):
+        return f"{j.get('name')!r} is {kind!r}"
+    mimic = j.find("mimic")
+    if mimic is not None:
+        return f"{j.get('name')!r} mimics {mimic.get('joint')!r}"
+    return None
+
+
+def _unsupported(joints: Mapping[str, ET.Element]) -> dict[str, str]:
+    """Every joint that cannot be an atls joint as it is, by name, with why."""
+    problems = {name: _problem(j) for name, j in joints.items()}
+    return {name: why for name, why in problems.items() if why}
+
+
+def equal_limits(root: ET.Element) -> list[str]:
+    """The revolute and prismatic joints of ``root`` whose ``<limit>`` gives equal ``lower`` and
+    ``upper`` bounds (often ``0 0`` for "no bound"): MuJoCo ignores such a bound, so atls takes the
+    joint as unbounded."""
+    out = []
+    for name, j in _joints(root).items():
+        lim = j.find("limit")
+        if j.get("type") not in ("revolute", "prismatic") or lim is None:
+            continue
+        lower, upper = lim.get("lower"), lim.get("upper")
+        if lower is not None and upper is not None and float(lower) == float(upper):
+            out.append(name)
+    return out
 
 
 def as_revolute(text: str) -> str:
@@ -104,7 +147,7 @@ class UrdfJoints:
     names: tuple[str, ...]
     kinds: tuple[str, ...]
     lower: np.ndarray
-    """Position bounds; -inf / +inf for continuous joints."""
+    """Position bounds; -inf / +inf for continuous joints and those whose ``<limit>`` gives none."""
     upper: np.ndarray
     effort: np.ndarray
     """NaN where missing."""
@@ -117,6 +160,10 @@ class UrdfJoints:
 
     def continuous(self) -> list[str]:
         return [n for n, k in zip(self.names, self.kinds) if k == "continuous"]
+
+    def unbounded(self) -> list[str]:
+        """The joints without position bounds: continuous ones, and those whose ``<limit>`` gives none."""
+        return [n for n, lo, hi in zip(self.names, self.lower, self.upper) if np.isinf(lo) and np.isinf(hi)]
 
 
 def _number(el: ET.Element | None, key: str, default: float = np.nan) -> float:
@@ -133,7 +180,8 @@ def read_joints(text: str | ET.Element) -> UrdfJoints:
         if kind not in MOVING:
             continue
         lim, dyn = j.find("limit"), j.find("dynamics")
-        bounded = kind != "continuous"
+        # MuJoCo leaves a joint without lower and upper bounds unlimited (weld drops equal ones)
+        bounded = kind != "continuous" and lim is not None and (lim.get("lower"), lim.get("upper")) != (None, None)
         rows.append((name, kind,
                      _number(lim, "lower", 0.0) if bounded else -np.inf,
                      _number(lim, "upper", 0.0) if bounded else np.inf,

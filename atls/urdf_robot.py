@@ -118,17 +118,25 @@ def _weld_notes(path: Path, fixed_joints: Sequence[str]) -> list[str]:
     return notes
 
 
+def _equal_limit_notes(path: Path, fixed_joints: Sequence[str]) -> list[str]:
+    """A note naming the moving joints whose equal lower and upper bounds :func:`atls.urdf.weld` dropped."""
+    names = [n for n in urdf.equal_limits(urdf.parse(path)) if n not in fixed_joints]
+    return [f"equal lower and upper position bounds taken as none, as MuJoCo takes them: {', '.join(names)}"] \
+        if names else []
+
+
 def pinocchio_model(path: str | Path, fixed_joints: Sequence[str] = (), tool_frame: str | None = None,
                     text: str | None = None) -> pin.Model:
     """Pinocchio's model of the welded URDF (``text`` when given, else welded here): continuous
-    joints as unbounded revolute ones, a ``tool`` frame at ``tool_frame``; gravity -9.81 z."""
+    joints as unbounded revolute ones (and any joint whose ``<limit>`` gives no bounds unbounded,
+    as MuJoCo has it), a ``tool`` frame at ``tool_frame``; gravity -9.81 z."""
     path = Path(path)
     text = urdf.weld(path, fixed_joints) if text is None else text
     pm = pin.buildModelFromXML(urdf.as_revolute(text))
-    continuous = set(urdf.read_joints(text).continuous())
+    unbounded = set(urdf.read_joints(text).unbounded())  # as MuJoCo has them
     lo, hi = pm.lowerPositionLimit.copy(), pm.upperPositionLimit.copy()
     for i in range(1, pm.njoints):
-        if pm.names[i] in continuous:
+        if pm.names[i] in unbounded:
             lo[pm.joints[i].idx_q], hi[pm.joints[i].idx_q] = -np.inf, np.inf
     pm.lowerPositionLimit, pm.upperPositionLimit = lo, hi
     if tool_frame:
@@ -164,7 +172,8 @@ def build(path: str | Path, *, fixed_joints: Sequence[str] = (), tool_frame: str
     eff, vel = urdf.joint_limits(path, joints, effort, velocity)
     spec = _spec(path, text, tool_frame)
     _strip_geometry(spec)
-    notes = _weld_notes(path, fixed_joints) + _add_motors(spec, path, joints, eff)
+    notes = (_weld_notes(path, fixed_joints) + _add_motors(spec, path, joints, eff)
+             + _equal_limit_notes(path, fixed_joints))
     if joints.continuous():
         notes.append(f"continuous joints {', '.join(joints.continuous())}: unbounded hinges")
     pm = pinocchio_model(path, fixed_joints, tool_frame, text=text)

@@ -207,9 +207,10 @@ def test_gains_that_make_the_sampled_loop_unstable_are_warned_about(tmp_path, ca
     rc = main(["run", str(tmp_path / "wrist.toml"), "--out", str(tmp_path / "out"), "--no-figures", "--no-recording"])
     assert rc == 0  # a warning, not an error
     err = capsys.readouterr().err
-    assert err.count("atls: warning:") == 1 and "joint j3" in err and "Traceback" not in err
+    assert err.count("controller.kp/controller.kv") == 1 and "joint j3" in err and "Traceback" not in err
     import warnings
 
     with warnings.catch_warnings():
-        warnings.simplefilter("error")  # well-chosen gains: no warning at all
-        assert prepare(load_experiment(_wrist_config(tmp_path, [400.0, 100.0, 20.0], [20.0, 5.0, 1.0]))).warnings == []
+        warnings.simplefilter("error", GainWarning)  # well-chosen gains: no gain warning at all
+        good = prepare(load_experiment(_wrist_config(tmp_path, [400.0, 100.0, 20.0], [20.0, 5.0, 1.0])))
+        assert [w for w in good.warnings if "controller.kp/controller.kv" in w] == []

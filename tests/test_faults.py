@@ -41,6 +41,11 @@ def wait_for(pred, timeout: float = 120.0, what: str = "") -> None:
         time.sleep(0.05)
 
 
+def errors(err: str) -> list[str]:
+    """The lines of ``err`` that are not warnings (the short config warns that it ends before its time-law)."""
+    return [line for line in err.strip().splitlines() if not line.startswith("atls: warning:")]
+
+
 def leftovers(folder: Path) -> list[str]:
     return sorted(p.name for p in folder.iterdir()) if folder.exists() else []
 
@@ -56,7 +61,7 @@ def test_ctrl_c_during_the_simulation_leaves_nothing(tmp_path):
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
-    assert err.strip().splitlines() == ["atls: interrupted (run); nothing of the unfinished work was kept"]
+    assert errors(err) == ["atls: interrupted (run); nothing of the unfinished work was kept"]
     assert "Traceback" not in err
     assert leftovers(tmp_path / "out") == []  # no empty experiment folder either
 
@@ -98,8 +103,8 @@ def test_sigterm_is_like_ctrl_c(tmp_path):
 
 @pytest.mark.slow
 def test_a_killed_run_is_cleaned_up_by_the_next(tmp_path):
-    """SIGKILL while the recording is written leaves a staging folder (with Rerun's temporary file);
-    a later run removes it, and the files of a finished run appear only with its summary."""
+    """SIGKILL while the run is staged leaves a staging folder; a later run removes it, and the files
+    of a finished run appear only with its summary."""
     cfg = short_config(tmp_path, duration=2.0)
     folder = tmp_path / "out" / "short"
     args = ["run", str(cfg), "--out", "out", "--no-figures"]
@@ -108,7 +113,7 @@ def test_a_killed_run_is_cleaned_up_by_the_next(tmp_path):
     assert first.returncode == 0, first.stderr
     before = json.loads((folder / "summary.json").read_text())
     proc = start([*args, "--force"], tmp_path)
-    wait_for(lambda: any(folder.glob(".atls-staging-*/.short.rrd.*.tmp")), what="Rerun's temporary file")
+    wait_for(lambda: any(folder.glob(".atls-staging-*")), what="the staging folder")
     proc.kill()
     proc.communicate(timeout=60)
     stale = [p.name for p in folder.iterdir() if p.name.startswith(".")]
@@ -139,7 +144,7 @@ def test_disk_full_is_one_line_naming_the_file(tmp_path, small_disk):
     proc = subprocess.run([sys.executable, "-m", "atls.cli", "run", str(cfg), "--out", str(small_disk)],
                           cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 4, proc.stdout + proc.stderr
-    lines = proc.stderr.strip().splitlines()
+    lines = errors(proc.stderr)
     assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
     assert "short.rrd" in lines[0] and "No space left on device" in lines[0], lines[0]
     assert leftovers(small_disk) == []  # nothing half-written, no staging folder

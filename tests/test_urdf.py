@@ -239,7 +239,7 @@ def test_config_hash_covers_the_urdf(tmp_path, arm3):
     ({"model": "cartesian_planar"}, "robot.fixed_joints", "applies to URDF models only"),
     ({"fixed_joints": "jaw_joint"}, "robot.fixed_joints", "list of distinct joint names"),
     ({"fixed_joints": ["jaw_joint", "jaw_joint"]}, "robot.fixed_joints", "list of distinct joint names"),
-    ({"effort": {"elbow": -1.0}}, "robot.effort", "numbers > 0"),
+    ({"effort": {"elbow": -1.0}}, "robot.effort", "numbers in (0, 1e+12]"),
     ({"tool_frame": ""}, "robot.tool_frame", "non-empty string"),
 ])
 def test_bad_robot_keys_are_config_errors(tmp_path, arm3, robot, key, words):

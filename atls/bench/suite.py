@@ -14,7 +14,8 @@ An experiment is a built-in experiment's name or a config file (a relative path 
 taken beside the suite file first, then from the working folder); a scaler is a
 built-in name, a plugin's name or a ``package.module:attribute`` reference; the
 seeds are those of every experiment's noisy runs (an experiment without noise runs
-each scaler once).  ``overrides`` are applied to every experiment as
+each scaler once; a suite none of whose experiments has a noisy run is warned that
+its ``seeds`` go unused).  ``overrides`` are applied to every experiment as
 :func:`atls.api.override` applies them.  Every problem is a
 :class:`~atls.errors.ConfigError` naming the suite file and the key.
 """
@@ -23,13 +24,15 @@ from __future__ import annotations
 
 import dataclasses
 import tomllib
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from atls import data
-from atls.config import Experiment, check_name, load_experiment, read_toml
+from atls.config import ConfigWarning, Experiment, check_name, load_experiment, read_toml
 from atls.errors import ConfigError
+from atls.noise import silent
 
 __all__ = ["Suite", "load_suite", "parse_suite", "is_suite_file", "DEFAULT_SUITE", "SUITE_KEYS"]
 
@@ -113,9 +116,34 @@ def _experiment_file(file: Path, key: str, ref: Any) -> Path | str:
                       "folder) nor a built-in experiment (" + ", ".join(data.experiment_names()) + ")")
 
 
-def _experiments(file: Path, v: Any, overrides: Mapping[str, Any]) -> tuple[Experiment, ...]:
+def _culprit(key: str, overrides: Mapping[str, Any]) -> str | None:
+    """The override that an error on ``key`` (an experiment's key) comes from: the one that sets
+    ``key``, a table above it or a key inside it; the only one where there is one; else ``None``."""
+    def related(k: str) -> bool:
+        return any(a == b or a.startswith(b + ".") or a.startswith(b + "[") for a, b in ((key, k), (k, key)))
+
+    matches = [k for k in overrides if related(k)]
+    if matches:
+        return max(matches, key=len)
+    return next(iter(overrides)) if len(overrides) == 1 else None
+
+
+def _overridden(file: Path, key: str, e: Experiment, overrides: Mapping[str, Any]) -> Experiment:
+    """``e`` (the experiment of ``key``) with the suite's ``overrides``: an error they cause names the
+    suite file and the override (``suite.overrides.experiment.duration``), then the experiment."""
     from atls.api import override
 
+    try:
+        return override(e, overrides)
+    except ConfigError as exc:
+        culprit = _culprit(exc.key, overrides)
+        where = f"{exc.key}: " if exc.key and exc.key != culprit else ""
+        listed = "" if culprit else f" (overrides: {', '.join(overrides)})"
+        raise ConfigError(file, f"suite.overrides.{culprit}" if culprit else "suite.overrides",
+                          f"applied to {key} ({e.name}, {e.source}){listed}: {where}{exc.message}") from None
+
+
+def _experiments(file: Path, v: Any, overrides: Mapping[str, Any]) -> tuple[Experiment, ...]:
     if isinstance(v, str):
         v = [v]
     if not isinstance(v, list) or not v:
@@ -129,7 +157,7 @@ def _experiments(file: Path, v: Any, overrides: Mapping[str, Any]) -> tuple[Expe
             raise ConfigError(file, key, f"{ref!r} is a suite, not an experiment")
         e = load_experiment(path)
         if overrides:
-            e = override(e, overrides)
+            e = _overridden(file, key, e, overrides)
         if any(o.name == e.name for o in out):
             raise ConfigError(file, key, f"experiment name {e.name!r} is used by more than one experiment of the suite")
         out.append(e)
@@ -167,8 +195,18 @@ def parse_suite(file: Path | str, doc: Mapping[str, Any]) -> Suite:
     scalers = _scalers(file, "scalers", table["scalers"])
     seeds = _seeds(file, table["seeds"])
     experiments = _experiments(file, table["experiments"], overrides)
+    _warn_unused_seeds(file, name, experiments)
     return Suite(file.resolve() if file.exists() else file, name, description, experiments, scalers, seeds,
                  dict(overrides))
+
+
+def _warn_unused_seeds(file: Path, name: str, experiments: Sequence[Experiment]) -> None:
+    """A :class:`~atls.config.ConfigWarning` when no experiment has a noisy run: the seeds are those
+    of the noisy runs, so none is used and each scaler runs once per experiment."""
+    if any(not silent(r.noise) for e in experiments for r in e.runs):
+        return
+    warnings.warn(f"{file}: suite.seeds: no experiment of suite {name!r} has a noisy run ([[run]] noise), so its "
+                  "seeds are not used: each scaler runs once per experiment, noise-free", ConfigWarning, stacklevel=3)
 
 
 def _suite_file(ref: str | Path) -> Path:
