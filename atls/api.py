@@ -14,9 +14,23 @@
     sweep = api.sweep("paper_cartesian_sweep", seeds=2, out="runs")
     board = api.bench("quick", out="runs")        # a suite -> Leaderboard; board.frame(), report.html
 
-Every function raises :class:`atls.errors.ConfigError` (and its kin) for bad input,
+An experiment from Python objects, without TOML or dotted keys (:mod:`atls.experiment.build`)::
+
+    exp = api.experiment(
+        "planar_2r_spline", duration=3.0, sample_time=1e-3,              # [s]
+        robot=api.robot("planar_2r", tau_max=[80.0, 25.0]),             # [N m]
+        controller=api.controller(kp=[400.0, 100.0], kv=[80.0, 20.0]),  # [1/s^2], [1/s]
+        path=api.path("joint_spline", waypoints=[[-1.4, 0.6], [1.2, -0.4]], x_end=1.0, bc="clamped"),
+        timelaw=api.timelaw("trapezoidal", end=1.0, velocity=2.0, accel=10.0),
+        runs=[api.run_spec("no_filter", "none"), api.run_spec("filter", "atls", torque_margin=0.0)])
+    result = api.run(api.prepare(exp), "filter")
+
+Each builder checks its arguments as a config's section is checked, and :func:`experiment` gives
+the same frozen :class:`Experiment` that :func:`load` gives for the equivalent file.
+
+Every function raises :class:`atls.core.errors.ConfigError` (and its kin) for bad input,
 with a message naming the key, as the command does; a bad argument is a
-:class:`atls.errors.UsageError` naming the function and the argument
+:class:`atls.core.errors.UsageError` naming the function and the argument
 (``atls.api.run: spec: no run named 'nosuch' ...``).  A scaler that breaks in a run:
 :func:`run` raises what it raised, with a note naming the scaler and the sample (a
 ``SystemExit`` becomes a :class:`atls.scalers.ScalerError`), or a ScalerError for a
@@ -28,24 +42,38 @@ from __future__ import annotations
 
 import copy
 import inspect
+import io
 import numbers
 import os
-import re
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
-from atls.config import ConfigError, Experiment, RunSpec, load_experiment, parse_experiment
-from atls.errors import UsageError
-from atls.prepare import Prepared
-from atls.prepare import prepare as _prepare
+from atls import scalers
+from atls.bench.runner import BenchInterrupted, run_bench
+from atls.bench.suite import Suite, load_suite
+from atls.core.errors import UsageError
+from atls.experiment import compare as compare_module, run as run_module
+from atls.experiment.build import (ControllerSpec, PlantSpec, RobotSpec, controller, experiment, noise, path, plant,
+                                   robot, run_spec, timelaw)
+from atls.experiment.compare import Comparison, check_scalers
+from atls.experiment.config import load_experiment, parse_experiment
+from atls.experiment.override import override as apply_changes
+from atls.experiment.prepare import Prepared, prepare as _prepare
+from atls.experiment.run import RunResult
+from atls.experiment.spec import Experiment, RunSpec
+from atls.experiment.summary import experiment_header, summary_row
+from atls.outputs.atomic import staged
+from atls.outputs.figures import make_paper_figures
+from atls.outputs.recording import record_experiment
+from atls.outputs.write import run_output_names, write_run_outputs
+from atls.sweep import parse_sweep, run_sweep
 
 if TYPE_CHECKING:
     from atls.bench.leaderboard import Leaderboard
 
 __all__ = ["load", "override", "prepare", "run", "run_all", "figures", "record", "save", "compare", "sweep",
-           "bench"]
-
-_STEP = re.compile(r"([^.\[\]]+)|\[([^\]]+)\]")
+           "bench", "experiment", "robot", "plant", "controller", "path", "timelaw", "noise", "run_spec", "RobotSpec",
+           "PlantSpec", "ControllerSpec", "Experiment", "RunSpec", "Prepared", "RunResult", "Comparison"]
 
 _SOURCE = "a built-in experiment's name, a TOML file (str or Path), a dict shaped like the TOML or an Experiment"
 
@@ -117,8 +145,6 @@ def _check_backend(fn: str, backend: Any, address: Any) -> None:
 def _scaler_names(fn: str, scalers: Any) -> list[str] | None:
     """``scalers``: ``None``, one name or ``"a,b,..."`` (as the command's --scalers), or a sequence of
     names; every name checked (it resolves, none twice)."""
-    from atls.compare import check_scalers
-
     if scalers is None:
         return None
     if isinstance(scalers, str):
@@ -134,74 +160,42 @@ def _scaler_names(fn: str, scalers: Any) -> list[str] | None:
     return check_scalers(names, f"atls.api.{fn}", "scalers")
 
 
-def _steps(key: str) -> list[str | int]:
-    """``"run[1].options.x"`` -> ``["run", 1, "options", "x"]`` (``run[filter]`` selects by name)."""
-    out: list[str | int] = []
-    for name, index in _STEP.findall(key):
-        out.append(name if name else (int(index) if index.lstrip("-").isdigit() else index))
-    return out
-
-
-def _set(doc: dict, key: str, value: Any, source) -> None:
-    steps = _steps(key)
-    if not steps or not isinstance(steps[0], str):
-        raise ConfigError(source, key, "cannot override: not a dotted key like experiment.duration or run[1].scaler")
-    node = _walk(doc, steps, key, source)
-    last = steps[-1]
-    if isinstance(node, list):  # run.scaler: a list of tables, none chosen; run[9]: no such entry
-        if not isinstance(last, int):
-            raise ConfigError(source, key, f"cannot override: {_head(steps)} is a list of tables; choose one, "
-                              f"like {_head(steps)}[1].{last} or {_head(steps)}[<name>].{last}")
-        if not -len(node) <= last < len(node):
-            raise ConfigError(source, key, f"cannot override: no entry [{last}]")
-    elif isinstance(last, int):
-        raise ConfigError(source, key, f"cannot override: {_head(steps)} is not a list")
-    node[last] = value
-
-
-def _head(steps: list[str | int]) -> str:
-    """The dotted key of ``steps`` but the last (what the last step is taken from)."""
-    return "".join(f"[{s}]" if isinstance(s, int) else (f".{s}" if i else s) for i, s in enumerate(steps[:-1]))
-
-
-def _walk(node: Any, steps: list[str | int], key: str, source) -> Any:
-    """The table or list that the last of ``steps`` is set in (tables made on the way)."""
-    for i, step in enumerate(steps[:-1]):
-        if isinstance(step, str) and isinstance(node, list):  # run[filter]: the table of that name
-            node = next((t for t in node if isinstance(t, dict) and t.get("name") == step), None)
-            if node is None:
-                raise ConfigError(source, key, f"cannot override: no table named {step!r}")
-            continue
-        if isinstance(step, int):
-            if not isinstance(node, list) or not -len(node) <= step < len(node):
-                raise ConfigError(source, key, f"cannot override: no entry [{step}]")
-            node = node[step]
-            continue
-        if not isinstance(node, dict):
-            raise ConfigError(source, key, f"cannot override: {_head(steps[: i + 1])} is not a table")
-        nxt = steps[i + 1]
-        if step not in node or not isinstance(node[step], (dict, list)):
-            node[step] = [] if isinstance(nxt, int) else {}
-        node = node[step]
-    return node
-
-
 def override(experiment: Experiment, changes: Mapping[str, Any]) -> Experiment:
-    """``experiment`` with ``changes`` applied to its config (dotted keys: ``experiment.duration``,
-    ``robot.tau_max``, ``run[1].options.torque_margin``, ``run[filter].noise``), validated again."""
+    """``experiment`` with ``changes`` applied to its config, validated again.
+
+    Args:
+        experiment: an Experiment (:func:`load` or :func:`experiment` gives one).
+        changes: dotted keys to values (``experiment.duration`` [s], ``robot.tau_max`` [N m],
+            ``run[1].options.torque_margin``, ``run[filter].noise``).
+
+    Returns:
+        A new Experiment (the given one is frozen and stays as it was).
+
+    Raises:
+        ConfigError: a key that names no place in the config, or a value it refuses.
+    """
     if not isinstance(experiment, Experiment):
         raise _bad("override", "experiment", f"must be an Experiment (atls.api.load gives one), got "
                    f"{_kind(experiment)}")
     _check_changes("override", "changes", changes)
-    doc = copy.deepcopy(experiment.raw)
-    for key, value in changes.items():
-        _set(doc, key, value, experiment.source)
-    return parse_experiment(experiment.source, doc)
+    return apply_changes(experiment, changes)
 
 
 def load(source: str | Path | Mapping | Experiment, changes: Mapping[str, Any] | None = None) -> Experiment:
-    """An experiment from a built-in name, a TOML file, a dict shaped like the TOML, or an Experiment;
-    then ``changes`` (see :func:`override`)."""
+    """An experiment from a built-in name, a TOML file, a dict shaped like the TOML, or an Experiment.
+
+    Args:
+        source: a built-in experiment's name (``paper_cartesian``), a TOML file (str or Path), a dict
+            shaped like the TOML, or an Experiment (returned as it is, ``changes`` aside).
+        changes: dotted keys to values applied after (see :func:`override`), or ``None``.
+
+    Returns:
+        The validated, frozen Experiment.
+
+    Raises:
+        ConfigError: naming the file and the key (``paper.toml: path.x_end: must be a finite number``).
+        UsageError: a ``source`` or ``changes`` of the wrong type.
+    """
     _check_source("load", "source", source)
     _check_changes("load", "changes", changes)
     if isinstance(source, Experiment):
@@ -210,12 +204,24 @@ def load(source: str | Path | Mapping | Experiment, changes: Mapping[str, Any] |
         e = parse_experiment(Path("<dict>"), copy.deepcopy(dict(source)))
     else:
         e = load_experiment(source)
-    return override(e, changes) if changes else e
+    return apply_changes(e, changes) if changes else e
 
 
 def prepare(experiment: Experiment | str | Path | Mapping, *, build_scalers: bool = True) -> Prepared:
-    """The experiment (an Experiment, or what :func:`load` takes) prepared: robot, path, time-law
-    and, unless ``build_scalers`` is False, every run's scaler, built and checked once."""
+    """The experiment prepared: robot, path, time-law and every run's scaler, built and checked once.
+
+    Args:
+        experiment: an Experiment (:func:`load` or :func:`experiment`), or what :func:`load` takes.
+        build_scalers: build every run's scaler now (False: on first use).
+
+    Returns:
+        A :class:`~atls.experiment.prepare.Prepared` that :func:`run`, :func:`compare`, :func:`figures`,
+        :func:`record` and :func:`save` take.
+
+    Raises:
+        ConfigError: what needs the model (limits, the path's joints, gravity against the bounds, a
+            scaler that cannot run it), naming the key; ModelError for the model itself.
+    """
     _check_source("prepare", "experiment", experiment)
     _check_flags("prepare", build_scalers=build_scalers)
     return _prepare(load(experiment), build_scalers=build_scalers)
@@ -245,8 +251,6 @@ def _spec(fn: str, experiment: Experiment, spec: Any) -> RunSpec:
 
 def _checked_spec(fn: str, spec: RunSpec) -> RunSpec:
     """A RunSpec made by hand, checked as a config's run is: its scaler resolves, its options fit."""
-    from atls import scalers
-
     try:
         scalers.effective(spec.scaler, dict(spec.options))
     except scalers.UnknownName as exc:
@@ -258,8 +262,6 @@ def _checked_spec(fn: str, spec: RunSpec) -> RunSpec:
 
 def _results(fn: str, results: Any) -> list:
     """``results`` as a non-empty list of RunResult (one RunResult is taken as a list of one)."""
-    from atls.run import RunResult
-
     if isinstance(results, RunResult):
         return [results]
     if not isinstance(results, Sequence) or isinstance(results, str):
@@ -277,10 +279,21 @@ def _check_prepared(fn: str, prepared: Any) -> None:
         raise _bad(fn, "prepared", f"must be a Prepared (atls.api.prepare gives one), got {_kind(prepared)}")
 
 
-def run(target: Prepared | Experiment | str | Path | Mapping, spec=None):
-    """One run (``spec``: a run's name or a RunSpec; default the experiment's first run) -> RunResult."""
-    from atls import run as run_module
+def run(target: Prepared | Experiment | str | Path | Mapping, spec: str | RunSpec | None = None) -> RunResult:
+    """One run of the experiment, simulated; nothing written.
 
+    Args:
+        target: a Prepared (:func:`prepare`), or an Experiment or what :func:`load` takes (prepared here).
+        spec: a run's name, a RunSpec (:func:`run_spec`), or ``None`` for the experiment's first run.
+
+    Returns:
+        A :class:`~atls.experiment.run.RunResult`: ``.metrics`` (RunMetrics, SI units), ``.log`` (the
+        arrays of every sample), ``.wall_s`` [s].
+
+    Raises:
+        UsageError: no run of that name, or a ``spec`` of the wrong type.
+        Exception: what the scaler raised, with a note naming it and the sample.
+    """
     if spec is not None and not isinstance(spec, (str, RunSpec)):  # refused before the robot is loaded
         raise _bad("run", "spec", f"must be a run's name or a RunSpec, got {_kind(spec)} {spec!r}")
     p = _prepared("run", target)
@@ -288,24 +301,42 @@ def run(target: Prepared | Experiment | str | Path | Mapping, spec=None):
 
 
 def run_all(target: Prepared | Experiment | str | Path | Mapping) -> list:
-    """Every run of the experiment, in order -> [RunResult]."""
-    from atls import run as run_module
+    """Every run of the experiment, in order.
 
+    Args:
+        target: a Prepared, or an Experiment or what :func:`load` takes.
+
+    Returns:
+        One :class:`~atls.experiment.run.RunResult` per run.
+    """
     return run_module.run_all(_prepared("run_all", target))
 
 
 def figures(prepared: Prepared, results: Sequence) -> dict:
-    """The paper's Figs. 5-9 that ``results`` allow, as matplotlib figures (nothing written)."""
-    from atls.figures import make_paper_figures
+    """The paper's Figs. 5-9 that ``results`` allow, as matplotlib figures (nothing written).
 
+    Args:
+        prepared: the Prepared the results ran on.
+        results: RunResult, or a list of them.
+
+    Returns:
+        ``{"fig5": Figure, ...}``.
+    """
     _check_prepared("figures", prepared)
     return make_paper_figures(_results("figures", results), prepared)
 
 
 def record(prepared: Prepared, results: Sequence, path: str | Path) -> Path:
-    """Write the Rerun recording of ``results`` to ``path`` (atomically) and return it."""
-    from atls.recording import record_experiment
+    """Write the Rerun recording of ``results`` (atomically).
 
+    Args:
+        prepared: the Prepared the results ran on.
+        results: RunResult, or a list of them.
+        path: the ``.rrd`` file to write.
+
+    Returns:
+        ``path`` as a Path.
+    """
     _check_prepared("record", prepared)
     results = _results("record", results)
     _check_path("record", "path", path)
@@ -315,10 +346,19 @@ def record(prepared: Prepared, results: Sequence, path: str | Path) -> Path:
 
 def save(prepared: Prepared, results: Sequence, out: str | Path = "runs", *, force: bool = False,
          figures: bool = True, recording: bool = True) -> list[Path]:
-    """What ``atls run`` writes, together: ``out/<experiment>/summary.json``, the recording, the figures."""
-    from atls.outputs import run_output_names, staged, write_run_outputs
-    from atls.summary import experiment_header, summary_row
+    """What ``atls run`` writes, together: ``out/<experiment>/summary.json``, the recording, the figures.
 
+    Args:
+        prepared: the Prepared the results ran on.
+        results: RunResult, or a list of them.
+        out: the folder of the experiment's folder.
+        force: replace an earlier run's outputs (else :class:`~atls.core.errors.OutputExists`).
+        figures: write the figures.
+        recording: write the Rerun recording.
+
+    Returns:
+        The files written.
+    """
     _check_prepared("save", prepared)
     results = _results("save", results)
     _check_path("save", "out", out)
@@ -331,11 +371,18 @@ def save(prepared: Prepared, results: Sequence, out: str | Path = "runs", *, for
     return [folder / p.name for p in written]
 
 
-def compare(target: Prepared | Experiment | str | Path | Mapping, scalers: str | Sequence[str] | None = None):
-    """Every scaler of ``scalers`` (default: the built-in peers; one name, ``"a,b,..."`` as the
-    command's ``--scalers``, or a list of names) on the experiment -> Comparison."""
-    from atls import compare as compare_module
+def compare(target: Prepared | Experiment | str | Path | Mapping,
+            scalers: str | Sequence[str] | None = None) -> Comparison:
+    """Every scaler of ``scalers`` on the experiment, each with the options the experiment gives it.
 
+    Args:
+        target: a Prepared, or an Experiment or what :func:`load` takes.
+        scalers: one name, ``"a,b,..."`` (as the command's ``--scalers``), a list of names, or ``None``
+            for the built-in peers.
+
+    Returns:
+        A :class:`~atls.experiment.compare.Comparison` (``.frame()``: one row per scaler).
+    """
     names = _scaler_names("compare", scalers)  # refused before the robot is loaded
     p = _prepared("compare", target, build_scalers=False)
     return compare_module.compare(p, names if names is not None else compare_module.parse_scalers(None))
@@ -343,10 +390,18 @@ def compare(target: Prepared | Experiment | str | Path | Mapping, scalers: str |
 
 def sweep(source: str | Path | Mapping | Experiment, *, out: str | Path = "runs", seeds: int | None = None,
           **options: Any):
-    """The ``[sweep]`` of an experiment -> SweepResult (``options``: those of
-    :func:`atls.sweep.run_sweep`: workers, backend, address, force, resume, limit, progress)."""
-    from atls.sweep import parse_sweep, run_sweep
+    """The ``[sweep]`` of an experiment, run.
 
+    Args:
+        source: what :func:`load` takes; its config has a ``[sweep]`` table.
+        out: the folder the sweep writes in.
+        seeds: the first this many seeds only (``None``: all).
+        options: those of :func:`atls.sweep.run_sweep`: workers, backend, address, force, resume,
+            limit, progress, report.
+
+    Returns:
+        A SweepResult (``.frame()``: a pandas DataFrame, one row per run).
+    """
     _check_source("sweep", "source", source)
     _check_path("sweep", "out", out)
     _check_count("sweep", "seeds", seeds)
@@ -378,16 +433,12 @@ def bench(suite: Any = "standard", *, scalers: Sequence[str] | None = None, out:
 
     ``suite``: a built-in suite's name (``standard``, ``quick``), a suite TOML file, a dict shaped like
     it, or an :class:`atls.bench.Suite`; ``scalers`` replaces the suite's; ``overrides`` (dotted keys,
-    as :func:`override`) are set in every experiment.  The other options are ``atls bench``'s;
-    ``verbose`` prints what the command prints.  Raises :class:`atls.bench.runner.BenchInterrupted`
-    (a KeyboardInterrupt) when interrupted, the table keeping what was done."""
-    import io
-
-    from atls.bench.runner import BenchInterrupted, run_bench
-    from atls.bench.suite import load_suite
-
-    from atls.bench.suite import Suite
-
+    as :func:`override`) are set in every experiment.  The other options are ``atls bench``'s:
+    ``workers`` (processes), ``backend`` (``local`` or ``ray``, with ``address``), ``force`` (replace
+    earlier outputs), ``resume`` (keep the runs done), ``progress`` (a progress line), ``recording``
+    (write the recordings); ``verbose`` prints what the command prints.
+    Raises :class:`atls.bench.runner.BenchInterrupted` (a KeyboardInterrupt) when interrupted,
+    the table keeping what was done."""
     _check_source("bench", "suite", suite, "a built-in suite's name, a suite TOML file (str or Path), a dict "
                   "shaped like it or a Suite", objects=(Mapping, Suite))
     names = _scaler_names("bench", scalers)

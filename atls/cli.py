@@ -1,4 +1,4 @@
-"""The ``atls`` command: a thin layer over :mod:`atls.prepare`, :mod:`atls.run`, :mod:`atls.compare`
+"""The ``atls`` command: a thin layer over :mod:`atls.experiment.prepare`, :mod:`atls.experiment.run`, :mod:`atls.experiment.compare`
 and :mod:`atls.sweep` that prints tables and writes outputs.
 
 ``atls run [CONFIG ...]`` runs experiments (by default the paper's), prints a
@@ -6,7 +6,7 @@ table per experiment and writes ``DIR/<experiment>/summary.json``,
 ``<experiment>.rrd`` and the figures; ``atls compare [CONFIG]`` runs several
 scalers on one experiment; ``atls sweep CONFIG`` runs a config's ``[sweep]``;
 ``atls demo`` prints a step response of the filter.  The exit statuses are
-those of :mod:`atls.errors`.
+those of :mod:`atls.core.errors`.
 """
 
 from __future__ import annotations
@@ -23,11 +23,16 @@ import warnings
 from pathlib import Path
 from typing import Sequence
 
-from atls import data, interrupts
-from atls.errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_RUNS_FAILED, EXIT_STATUSES, AtlsError, ConfigError, UsageError
-from atls.tables import fmt, render
+from atls.core.errors import (EXIT_INTERRUPTED, EXIT_OK, EXIT_RUNS_FAILED, EXIT_STATUSES, AtlsError, ConfigError,
+                              UsageError)
+from atls.experiment import builtins, interrupts
+from atls.experiment.tables import fmt, render
 
 __all__ = ["main", "entry", "format_run_table", "run_experiment"]
+
+# Each command imports what it runs inside its function (deferred on purpose): `atls --help`, `--version`
+# and a usage error answer in a fraction of a second, without the seconds MuJoCo, Pinocchio, Rerun and
+# pandas take to import.
 
 
 EXCESS_LEGEND = ("tau excess: largest excess of the unsaturated torque command (8) over its bound (6); "
@@ -35,7 +40,7 @@ EXCESS_LEGEND = ("tau excess: largest excess of the unsaturated torque command (
 
 
 def format_run_table(experiment: str, rows: list[dict], units=None) -> str:
-    """The per-experiment table that ``atls run`` prints, in the robot's ``units`` (atls.units)."""
+    """The per-experiment table that ``atls run`` prints, in the robot's ``units`` (atls.experiment.units)."""
     q, qdot, tau = (units.q, units.qdot, units.tau) if units is not None else ("q", "q/s", "tau")
     head = ("run", "scaler", f"e_max [{q}]", f"e_max meas [{q}]", "t_complete [s]", "tau sat [s]",
             "qdot sat [s]", f"tau excess [{tau}]", f"qdot_d excess [{qdot}]", "wall [s]", "RTF")
@@ -52,10 +57,11 @@ def run_experiment(prepared, out_root: Path, force: bool, *, figures: bool = Tru
                    stream=None) -> dict:
     """Run every run of one prepared experiment, print its table, write its outputs (together, at the
     end: an interrupted run leaves none); return the summary."""
-    from atls.outputs import run_output_names, staged, write_run_outputs
-    from atls.run import RunResult, run_each, run_warnings
-    from atls.summary import error_row, experiment_header, summary_row
-    from atls.units import units_of
+    from atls.outputs.atomic import staged
+    from atls.outputs.write import run_output_names, write_run_outputs
+    from atls.experiment.run import RunResult, run_each, run_warnings
+    from atls.experiment.summary import error_row, experiment_header, summary_row
+    from atls.experiment.units import units_of
 
     stream = stream or sys.stdout
     e = prepared.experiment
@@ -90,10 +96,11 @@ def run_experiment(prepared, out_root: Path, force: bool, *, figures: bool = Tru
 
 def _cmd_run(args) -> int:
     from atls.api import load, prepare
-    from atls.outputs import claimed, out_root, prepare_dir, run_output_names
+    from atls.outputs.atomic import claimed, out_root, prepare_dir
+    from atls.outputs.write import run_output_names
 
     out = out_root("atls run", args.out)
-    refs = list(args.configs) or [data.DEFAULT_EXPERIMENT]
+    refs = list(args.configs) or [builtins.DEFAULT_EXPERIMENT]
     experiments = [load(c) for c in refs]  # every config checked before any run
     names = [e.name for e in experiments]
     dup = sorted({n for n in names if names.count(n) > 1})
@@ -114,12 +121,13 @@ def _cmd_run(args) -> int:
 
 def _cmd_compare(args) -> int:
     from atls.api import load, prepare
-    from atls.compare import VELOCITY_LEAVE_TOL, compare, format_compare_table, parse_scalers, warnings_of
-    from atls.outputs import claimed, compare_output_names, out_root, prepare_dir, staged, write_compare_outputs
-    from atls.summary import experiment_header
-    from atls.units import units_of
+    from atls.experiment.compare import VELOCITY_LEAVE_TOL, compare, format_compare_table, parse_scalers, warnings_of
+    from atls.outputs.atomic import claimed, out_root, prepare_dir, staged
+    from atls.outputs.write import compare_output_names, write_compare_outputs
+    from atls.experiment.summary import experiment_header
+    from atls.experiment.units import units_of
 
-    experiment = load(args.config or data.DEFAULT_EXPERIMENT)
+    experiment = load(args.config or builtins.DEFAULT_EXPERIMENT)
     names = parse_scalers(args.scalers)
     folder = out_root("atls compare", args.out) / experiment.name / "compare"
     with claimed(folder):  # refused before any run: another process writing there, or an earlier run
@@ -151,7 +159,7 @@ def _cmd_compare(args) -> int:
 
 
 def _cmd_demo(args) -> int:
-    from atls.filter import ATLSFilter, Bounds
+    from atls.core.filter import ATLSFilter, Bounds
 
     checks = [("--r", math.isfinite(args.r), "must be finite"),
               ("--T", math.isfinite(args.T) and args.T > 0, "must be finite and > 0"),
@@ -219,19 +227,19 @@ def _run_parser(sub) -> None:
                        description="Run every [[run]] of each experiment; print a table per experiment; write "
                        "DIR/<experiment>/summary.json, <experiment>.rrd and the paper figures.")
     r.add_argument("configs", nargs="*", metavar="CONFIG",
-                   help=f"experiment TOML files or built-in experiment names (default: {data.DEFAULT_EXPERIMENT})")
+                   help=f"experiment TOML files or built-in experiment names (default: {builtins.DEFAULT_EXPERIMENT})")
     _output_options(r, "DIR/<experiment>/", "figures")
     r.set_defaults(func=_cmd_run)
 
 
 def _compare_parser(sub) -> None:
-    from atls.compare import DEFAULT_SCALERS
+    from atls.experiment.compare import DEFAULT_SCALERS
 
     c = sub.add_parser("compare", help="run several scalers on one experiment, side by side",
                        description="Run each scaler once, without noise, on one experiment; print one table; "
                        "write DIR/<experiment>/compare/summary.json, a recording and the overlay figure.")
     c.add_argument("config", nargs="?", default=None, metavar="CONFIG",
-                   help=f"experiment TOML file or built-in name (default: {data.DEFAULT_EXPERIMENT})")
+                   help=f"experiment TOML file or built-in name (default: {builtins.DEFAULT_EXPERIMENT})")
     c.add_argument("--scalers", default=None, metavar="a,b,...",
                    help="comma-separated scalers: built-in names, plugin names or module:attribute references "
                    "(default: " + ", ".join(DEFAULT_SCALERS) + ")")
@@ -279,7 +287,7 @@ _PYTHON_SHOWWARNING = warnings.showwarning
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
     """atls's own warnings as one line on stderr; others as Python shows them."""
-    from atls.errors import AtlsWarning
+    from atls.core.errors import AtlsWarning
 
     if issubclass(category, AtlsWarning):
         print(f"atls: warning: {message}", file=sys.stderr)
@@ -293,7 +301,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     in_main_thread = threading.current_thread() is threading.main_thread()
     interrupts.clear()
-    # SIGTERM stops a command like Ctrl-C; both are recorded (atls.interrupts), so that nothing
+    # SIGTERM stops a command like Ctrl-C; both are recorded (atls.experiment.interrupts), so that nothing
     # half-written is published even where Python swallows the KeyboardInterrupt
     signals = (signal.SIGINT, signal.SIGTERM) if in_main_thread else ()
     old = {sig: signal.signal(sig, interrupts.handle) for sig in signals}

@@ -3,18 +3,22 @@
 from __future__ import annotations
 
 import inspect
+import re
 import tomllib
 
-from atls import data
+from atls import scalers
+from atls.core import paths, timelaws
+from atls.experiment import builtins
+from atls.sim import robot_data
 
 __all__ = ["listing"]
 
 
 def _experiments() -> list[str]:
     out = []
-    for name in data.experiment_names():
+    for name in builtins.experiment_names():
         try:
-            doc = tomllib.loads(data.experiment_file(name).read_text(encoding="utf-8"))
+            doc = tomllib.loads(builtins.experiment_file(name).read_text(encoding="utf-8"))
         except (OSError, tomllib.TOMLDecodeError) as exc:
             out.append(f"  {name:28s} (cannot be read: {exc})")
             continue
@@ -26,10 +30,8 @@ def _experiments() -> list[str]:
 
 def _model_line(name: str) -> str:
     """A built-in model and the first sentence of its file's leading comment (what it is, where from)."""
-    import re
-
     try:
-        text = data.model_file(name).read_text(encoding="utf-8")
+        text = builtins.model_file(name).read_text(encoding="utf-8")
     except OSError as exc:
         return f"  {name:28s} (cannot be read: {exc})"
     m = re.match(r"\s*<!--\s*(.*?)-->", text, re.S)
@@ -42,12 +44,10 @@ def _model_line(name: str) -> str:
 
 
 def _models() -> list[str]:
-    return [_model_line(name) for name in data.model_names()]
+    return [_model_line(name) for name in builtins.model_names()]
 
 
 def _aliases() -> list[str]:
-    from atls import robot_data
-
     # ur5 and panda exist twice on purpose: the built-in MJCF was generated from the alias's URDF
     # (the same dynamics to rounding), and the alias reads the URDF itself at every load
     head = ("  example-robot-data aliases: the URDF read at load time by MuJoCo and Pinocchio; a built-in "
@@ -72,8 +72,6 @@ def _kinds(registry) -> list[str]:
 
 
 def _scalers() -> list[str]:
-    from atls import scalers
-
     out = []
     plugins = set(scalers.REGISTRY.plugin_names())
     for name in scalers.names():
@@ -96,8 +94,6 @@ def _scalers() -> list[str]:
 def listing() -> str:
     """The built-in experiments and models, the scalers (with their options, plugins included, and
     why any cannot load), the path and time-law kinds."""
-    from atls import paths, timelaws
-
     parts = [
         "experiments (atls run NAME):", *_experiments(), "",
         "models ([robot] model = NAME, a .xml or .urdf file, or example-robot-data:ALIAS or :PATH):",

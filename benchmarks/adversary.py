@@ -7,7 +7,7 @@ raises, returns nonsense or kills its process (``benchmarks/adversary_plugins/ad
 two writers into one folder, a killed sweep, a script without ``if __name__ == "__main__":``,
 bad API arguments, values that make no sense, models that cannot be simulated, and bad values of
 every config key.  The config keys come from the config's own schema: the harness wraps
-``atls.config._Reader.get`` while it parses every experiment, sweep and suite in ``experiments/``,
+``atls.experiment.config._Reader.get`` while it parses every experiment, sweep and suite in ``experiments/``,
 records each full key and its kind, and generates bad values by kind, so that keys added later are
 covered without a change here.
 
@@ -786,7 +786,7 @@ def killed_sweep(folder: Path) -> Outcome:
 SCRIPT = """
 import sys
 from atls import api
-from atls.errors import AtlsError
+from atls.core.errors import AtlsError
 try:
     {call}
 except AtlsError as exc:
@@ -845,7 +845,7 @@ def defect6() -> list[Case]:
 API_SCRIPT = """
 import json
 from atls import api
-from atls.errors import AtlsError
+from atls.core.errors import AtlsError
 CFG = {cfg!r}
 p = api.prepare(api.load(CFG))
 try:
@@ -1044,7 +1044,7 @@ def discover_schema() -> list[KeySpec]:
     """Every key the parsers read while they parse every config in ``experiments/`` (``_Reader.get``
     and ``_Reader.done`` wrapped in this process), the sweep grid's keys (``atls.sweep.grid.KEYS``,
     ranges from ``atls.sweep.parameters``) and the suite's (``atls.bench.suite.SUITE_KEYS``)."""
-    from atls import config as cf
+    from atls.experiment import config as cf
     from atls.bench import suite as st
     from atls.sweep import grid, parameters
 
@@ -1251,9 +1251,9 @@ def evaluate_probe(pr: KeyProbe) -> tuple[str, str]:
     import warnings
 
     from atls.bench.suite import parse_suite
-    from atls.config import parse_experiment
-    from atls.errors import AtlsError
-    from atls.prepare import prepare
+    from atls.experiment.config import parse_experiment
+    from atls.core.errors import AtlsError
+    from atls.experiment.prepare import prepare
     from atls.sweep.grid import parse_sweep
 
     doc = copy.deepcopy(tomllib.loads(Path(pr.file).read_text()))

@@ -8,7 +8,7 @@ one clip of the bound ``(nsim, n)`` qvel per substep.  This times the physics
 and (7) alone (constant torques, no controller: the part lockstep could speed
 up), per simulated physics step, for the paper's model:
 
-* ``compiled``: ``nsim`` runs one after the other in ``atls.plant.Plant.run_compiled``
+* ``compiled``: ``nsim`` runs one after the other in ``atls.sim.plant.Plant.run_compiled``
   (what a sweep worker does);
 * ``batch``: one ``Batch`` of ``nsim`` simulations, stepped in lockstep as above,
   on 1 thread and on all cores; ``batch, nstep=10`` skips (7) between the
@@ -32,9 +32,9 @@ import mujoco
 import mujoco.batch
 import numpy as np
 
-from atls import data
-from atls.plant import Plant
-from atls.robots import load_robot
+from atls.experiment import builtins
+from atls.sim.plant import Plant
+from atls.sim.robots import load_robot
 
 from machine import load_average  # benchmarks/machine.py, beside this script
 
@@ -83,7 +83,7 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=2000, help="control periods per simulation (default 2000)")
     ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
-    robot = load_robot(data.model_file("cartesian_planar"))
+    robot = load_robot(builtins.model_file("cartesian_planar"))
     cores = os.cpu_count() or 1
     print(f"paper model, {SUBSTEPS} RK4 steps per period, {args.samples} periods per simulation; "
           f"ns per physics step, medians of {args.repeat}; {load_average(cpus=True)}")

@@ -5,11 +5,11 @@ noise), the scaler (KBE (9)-(15) + filter (17)-(31) for ``atls``), the joint
 reference (1), (3), (4), computed torque (8) and saturation (6), the write to
 ``data.ctrl`` and the log row.  Two implementations, with the same bits:
 
-* reference: :class:`atls.control.ControlCallback`, called directly with MuJoCo's
+* reference: :class:`atls.sim.control.ControlCallback`, called directly with MuJoCo's
   time and clock set to each sampling instant (the MuJoCo callback of the Python
   plant loop, the implementation before issue 14);
-* lean: :class:`atls.cycle.LeanCycle`'s per-sample callable, as the compiled plant
-  loop calls it (the default where ``atls._ccycle`` is built).
+* lean: :class:`atls.sim.cycle.LeanCycle`'s per-sample callable, as the compiled plant
+  loop calls it (the default where ``atls.sim._ccycle`` is built).
 
 The robot is held at the path's start plus a small offset, so no physics step is
 timed.  The two alternate in blocks of 1000 cycles, so that the machine's load
@@ -28,14 +28,15 @@ import time
 
 import numpy as np
 
-from atls import cycle, scalers
-from atls.config import load_experiment
-from atls.control import ComputedTorque, ControlCallback
-from atls.log import Log
-from atls.noise import NoiseSpec, Sensor
-from atls.plant import Plant
-from atls.prepare import prepare
-from atls.robots import InverseDynamics
+from atls.sim import cycle
+from atls import scalers
+from atls.experiment.config import load_experiment
+from atls.sim.control import ComputedTorque, ControlCallback
+from atls.sim.log import Log
+from atls.sim.noise import NoiseSpec, Sensor
+from atls.sim.plant import Plant
+from atls.experiment.prepare import prepare
+from atls.sim.robots import InverseDynamics
 
 from machine import load_average  # benchmarks/machine.py, beside this script
 
@@ -123,7 +124,7 @@ def main() -> None:
     ap.add_argument("--cycles", type=int, default=20000)
     ap.add_argument("--scaler", default="atls")
     args = ap.parse_args()
-    from atls.filter import IMPLEMENTATION
+    from atls.core.filter import IMPLEMENTATION
 
     print(f"control cycle without physics, scaler {args.scaler}, filter core {IMPLEMENTATION}, lean cycle "
           f"{cycle.IMPLEMENTATION}, {args.cycles} cycles each; {load_average()}")

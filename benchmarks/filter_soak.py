@@ -7,7 +7,7 @@ Part 1, rest-to-rest moves as issue 12 drew them (T = 1e-3, from x = 0 to r in
 [-10, 10], u- in [-10, -0.1], u+ in [0.1, 10], v- in [-3, -0.05], v+ in
 [0.05, 3]), each with both state arithmetics (the default, the paper's update
 (17) in doubles, and ``compensated=True``).  The exact discrete minimum N* comes
-from ``atls.pathfilter.rest_to_rest_min_steps`` (rational arithmetic).  A move
+from ``atls.core.pathfilter.rest_to_rest_min_steps`` (rational arithmetic).  A move
 settles at k when ``|x_j - r| <= 1e-13 max(1, |r|)`` and ``T |xdot_j| <= 1e-13
 max(1, |r|)`` for every j >= k (checked up to N* + 3); "late" is k > N*,
 "early" is k < N* where N* - 1 steps fall short by more than twice that tolerance.
@@ -43,13 +43,13 @@ import time
 from pathlib import Path
 
 try:
-    import atls.filter as filt
+    import atls.core.filter as filt
 except ImportError:  # run from a checkout without installing the package
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    import atls.filter as filt
+    import atls.core.filter as filt
 
-from atls.filter import ATLSFilter, Bounds
-from atls.pathfilter import ACCEL_LIMIT, BoundConditioner, ReferenceHold, rest_to_rest_min_steps
+from atls.core.filter import ATLSFilter, Bounds
+from atls.core.pathfilter import ACCEL_LIMIT, BoundConditioner, ReferenceHold, rest_to_rest_min_steps
 
 SETTLE_RTOL = 1e-13
 VEL_CHECK_RTOL = 2e-12

@@ -49,10 +49,10 @@ import time
 from pathlib import Path
 
 try:
-    from atls.filter import ATLSFilter, Bounds
+    from atls.core.filter import ATLSFilter, Bounds
 except ImportError:  # run from a checkout without installing the package
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from atls.filter import ATLSFilter, Bounds
+    from atls.core.filter import ATLSFilter, Bounds
 
 from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError
 

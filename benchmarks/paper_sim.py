@@ -12,7 +12,7 @@ one ``mj_step(m, d, nstep=N)`` call, and the compiled loop with the saturation
 (7) and no controller); their ratios, the same-run ratio new / old, and the
 load average before and after.  Target: ratio full / bare loop <= 1.3.
 
-Where the plant skips MuJoCo's idle constraint stage (:func:`atls.plant.constraint_free`),
+Where the plant skips MuJoCo's idle constraint stage (:func:`atls.sim.plant.constraint_free`),
 the bare loops are timed twice: with the model's own pipeline, and in the plant's
 (``Plant.pipeline()``, the stage skipped as in the run).  The ratio against the
 latter is the one that counts: it compares the run with the same physics.
@@ -29,10 +29,10 @@ import time
 import mujoco
 import numpy as np
 
-from atls import run as runs
-from atls.config import load_experiment
-from atls.plant import Plant
-from atls.prepare import prepare
+from atls.experiment import run as runs
+from atls.experiment.config import load_experiment
+from atls.sim.plant import Plant
+from atls.experiment.prepare import prepare
 
 from machine import load_average  # benchmarks/machine.py, beside this script
 

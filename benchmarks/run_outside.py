@@ -65,9 +65,9 @@ def main() -> None:
     args = ap.parse_args()
     import mujoco
 
-    from atls.config import load_experiment
-    from atls.plant import Plant
-    from atls.prepare import prepare
+    from atls.experiment.config import load_experiment
+    from atls.sim.plant import Plant
+    from atls.experiment.prepare import prepare
 
     e = load_experiment(args.config)
     p = prepare(e, build_scalers=False)

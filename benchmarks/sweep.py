@@ -34,8 +34,8 @@ import time
 from pathlib import Path
 
 from atls import sweep as sw
-from atls.data import experiment_file
-from atls.sweep.backend import default_workers
+from atls.experiment.builtins import experiment_file
+from atls.sweep.threads import default_workers
 from atls.sweep.raycluster import ray_session
 
 from machine import load_average  # benchmarks/machine.py, beside this script

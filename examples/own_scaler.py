@@ -15,7 +15,7 @@ import sys
 import numpy as np
 
 from atls import api
-from atls.bounds import velocity_bound
+from atls.core.bounds import velocity_bound
 from atls.scalers import Option, PathSample, register
 
 

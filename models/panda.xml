@@ -6,7 +6,7 @@
   Welded (fixed at 0): panda_finger_joint1, panda_finger_joint2.
   Motors: ctrlrange = forcerange = the URDF effort limits; the URDF velocity
   limits are the custom numeric 'atls_velocity_limit'; viscous friction is the
-  URDF joint damping. No meshes: atls.arms.add_visual_meshes adds the installed
+  URDF joint damping. No meshes: atls.sim.arms.add_visual_meshes adds the installed
   ones at load time; the capsules below are massless and collide with nothing.
 -->
 <mujoco model="panda">

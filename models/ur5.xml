@@ -5,7 +5,7 @@
   fixed joints fused, every number written in full (round-trip) precision.
   Motors: ctrlrange = forcerange = the URDF effort limits; the URDF velocity
   limits are the custom numeric 'atls_velocity_limit'; viscous friction is the
-  URDF joint damping. No meshes: atls.arms.add_visual_meshes adds the installed
+  URDF joint damping. No meshes: atls.sim.arms.add_visual_meshes adds the installed
   ones at load time; the capsules below are massless and collide with nothing.
 -->
 <mujoco model="ur5">

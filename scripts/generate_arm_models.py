@@ -4,7 +4,7 @@
 The URDF installed with the ``example-robot-data`` package (found from the
 installed distribution, never a fixed path; the URDF, welded joints and tool
 frame are those of the aliases ``example-robot-data:ur5`` / ``:panda``, see
-``atls.robot_data.ALIASES``) is loaded by MuJoCo's URDF reader
+``atls.sim.robot_data.ALIASES``) is loaded by MuJoCo's URDF reader
 (which fuses fixed joints and their links' inertia into the parent body).  The
 compiled model is then written out element by element, every number in
 round-trip precision (``repr``), so the file reproduces MuJoCo's compiled
@@ -17,7 +17,7 @@ What the generated file adds or leaves out:
 * gravity -9.81 z, RK4 at 1e-4 s (as the Cartesian model), contacts disabled
   (the arm moves in free space; mesh contacts would cost about 4x per step);
 * Panda's finger joints welded (the 7 arm joints only);
-* no meshes (``atls.arms.add_visual_meshes`` adds the installed ones at load
+* no meshes (``atls.sim.arms.add_visual_meshes`` adds the installed ones at load
   time), only thin massless capsules between the joints, so the file is
   machine independent; the source URDF is named relative to the share folder;
 * a ``tool`` site at the URDF's tool frame (UR5 ``tool0``, Panda ``panda_hand_tcp``);
@@ -39,10 +39,10 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from atls import urdf
-from atls.arms import ARMS, FIXED_JOINTS_TEXT, TOOL_SITE, URDF_TEXT, urdf_path
-from atls.robots import VELOCITY_LIMIT_NUMERIC
-from atls.urdf_robot import pinocchio_model
+from atls.sim import urdf
+from atls.sim.arms import ARMS, FIXED_JOINTS_TEXT, TOOL_SITE, URDF_TEXT, urdf_path
+from atls.sim.robots import VELOCITY_LIMIT_NUMERIC
+from atls.sim.urdf_robot import pinocchio_model
 
 REPO = Path(__file__).resolve().parents[1]
 TIMESTEP = "1e-4"
@@ -125,7 +125,7 @@ def mjcf(name: str) -> str:
         w(f"  Welded (fixed at 0): {', '.join(src.fixed_joints)}.")
     w("  Motors: ctrlrange = forcerange = the URDF effort limits; the URDF velocity")
     w(f"  limits are the custom numeric {VELOCITY_LIMIT_NUMERIC!r}; viscous friction is the")
-    w("  URDF joint damping. No meshes: atls.arms.add_visual_meshes adds the installed")
+    w("  URDF joint damping. No meshes: atls.sim.arms.add_visual_meshes adds the installed")
     w("  ones at load time; the capsules below are massless and collide with nothing.")
     w("-->")
     w(f'<mujoco model="{name}">')

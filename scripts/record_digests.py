@@ -8,7 +8,7 @@ For every built-in experiment (suites are not experiments), through the Python A
 * every entry of ``atls compare`` with every built-in scaler (``api.compare``: one noise-free
   run per scaler), keyed ``<experiment>/compare/<scaler>/<array>``.
 
-``<array>`` is every signal the run's log exposes by name (``atls.log.SCALARS`` and ``VECTORS``;
+``<array>`` is every signal the run's log exposes by name (``atls.sim.log.SCALARS`` and ``VECTORS``;
 ``infeasible`` as the log's flag array, bool), ``vel_clipped`` (the int32 counts of velocity-clipped
 physics steps) and ``infeasible_column`` (the float column the flag is read from).  A digest is the
 sha256 of the array's dtype, shape and C-contiguous bytes, so one changed bit, a changed dtype or a
@@ -103,10 +103,10 @@ def experiment_digests(name: str, scaler_names: Iterable[str]) -> tuple[dict[str
 
 def builtin_experiments() -> list[str]:
     """The built-in experiments, by name (the suites, files with a ``[suite]`` table, left out)."""
-    from atls import data
+    from atls.experiment import builtins
 
-    return [n for n in data.experiment_names()
-            if "suite" not in tomllib.loads(data.experiment_file(n).read_text(encoding="utf-8"))]
+    return [n for n in builtins.experiment_names()
+            if "suite" not in tomllib.loads(builtins.experiment_file(n).read_text(encoding="utf-8"))]
 
 
 def builtin_scalers() -> list[str]:
@@ -177,11 +177,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="the JSON file written (default %(default)s)")
     parser.add_argument("experiments", nargs="*", help="built-in experiments (default: all of them)")
     args = parser.parse_args(argv)
-    from atls import data
+    from atls.experiment import builtins
 
     # the experiments and models are data packages, found apart from atls/ (an editable install maps them)
-    print(f"atls from {Path(atls.__file__).resolve().parent}, experiments from {data.experiments_dir().resolve()}, "
-          f"models from {data.models_dir().resolve()}", file=sys.stderr)
+    print(f"atls from {Path(atls.__file__).resolve().parent}, experiments from {builtins.experiments_dir().resolve()}, "
+          f"models from {builtins.models_dir().resolve()}", file=sys.stderr)
     t0 = time.perf_counter()
     doc = record(args.experiments or builtin_experiments(), builtin_scalers())
     off = not_default_path(doc["runs"])

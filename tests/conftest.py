@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
+
+import pytest
 
 
 @contextlib.contextmanager
@@ -50,3 +54,42 @@ ARM_XML = """
   </actuator>
 </mujoco>
 """
+
+
+# --- pytest-playwright on the system Chromium ---------------------------------------------------
+
+SYSTEM_CHROMIUM = shutil.which(os.environ.get("ATLS_CHROMIUM") or "chromium")
+CHROMIUM_FLAGS = ["--disable-gpu", "--disable-background-networking", "--disable-quic", "--disable-sync"]
+
+
+@pytest.fixture(scope="session")
+def browser_type_launch_args(browser_type_launch_args):
+    """pytest-playwright's launch arguments with the system Chromium: Playwright's own browser
+    download (``playwright install``) is never needed; the tests that open a page skip without it."""
+    if SYSTEM_CHROMIUM is None:
+        pytest.skip("Chromium is not installed (apt-get install -y chromium, or set ATLS_CHROMIUM to its executable)")
+    return {**browser_type_launch_args, "executable_path": SYSTEM_CHROMIUM, "args": CHROMIUM_FLAGS}
+
+
+@dataclass
+class PageWatch:
+    """What a page reported: console errors, uncaught exceptions, failed loads; every URL it asked for."""
+
+    errors: list[str] = field(default_factory=list)
+    requests: list[str] = field(default_factory=list)
+
+    @property
+    def external_requests(self) -> list[str]:
+        """URLs outside ``file:``, ``data:``, ``blob:`` and ``about:``: a self-contained page has none."""
+        return [u for u in self.requests if u.split(":", 1)[0] not in ("file", "data", "blob", "about")]
+
+
+@pytest.fixture
+def page_watch(page) -> PageWatch:
+    """The :class:`PageWatch` of pytest-playwright's ``page``, listening from before its first ``goto``."""
+    watch = PageWatch()
+    page.on("console", lambda m: watch.errors.append(f"console: {m.text}") if m.type == "error" else None)
+    page.on("pageerror", lambda e: watch.errors.append(f"uncaught: {e}"))
+    page.on("requestfailed", lambda r: watch.errors.append(f"failed load: {r.url} ({r.failure})"))
+    page.on("request", lambda r: watch.requests.append(r.url))
+    return watch

@@ -10,9 +10,9 @@ from types import SimpleNamespace
 import pytest
 
 from atls import api
-from atls.config import RunSpec
-from atls.errors import AtlsError, ConfigError, UsageError
-from atls.registry import UnknownName
+from atls.experiment.spec import RunSpec
+from atls.core.errors import AtlsError, ConfigError, UsageError
+from atls.core.registry import UnknownName
 
 
 @pytest.fixture(scope="module")

@@ -17,8 +17,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from atls import urdf
-from atls.arms import (
+from atls.sim import urdf
+from atls.sim.arms import (
     ARMS,
     TOOL_SITE,
     add_visual_meshes,
@@ -26,12 +26,12 @@ from atls.arms import (
     load_arm,
     urdf_path,
 )
-from atls.plant import Plant, actuator_map
-from atls.robot_data import share_dir
-from atls.robots import InverseDynamics, load_robot
-from atls.urdf import UrdfError
-from atls.urdf_robot import mesh_spec as urdf_mesh_spec
-from atls.urdf_robot import pinocchio_model
+from atls.sim.plant import Plant, actuator_map
+from atls.sim.robot_data import share_dir
+from atls.sim.robots import InverseDynamics, load_robot
+from atls.sim.urdf import UrdfError
+from atls.sim.urdf_robot import mesh_spec as urdf_mesh_spec
+from atls.sim.urdf_robot import pinocchio_model
 
 REPO = Path(__file__).resolve().parents[1]
 MODELS = REPO / "models"

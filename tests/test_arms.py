@@ -12,8 +12,9 @@ import tomllib
 import pytest
 
 from atls.cli import main
-from atls.config import ConfigError, load_experiment
-from atls.prepare import prepare
+from atls.core.errors import ConfigError
+from atls.experiment.config import load_experiment
+from atls.experiment.prepare import prepare
 from rerun.chunk import RrdReader
 
 REPO_ROOT = Path(__file__).resolve().parents[1]

@@ -20,7 +20,7 @@ from atls.bench.leaderboard import ExperimentInfo, build_leaderboard
 from atls.bench.plan import plan
 from atls.bench.suite import load_suite, parse_suite
 from atls.cli import main
-from atls.config import ConfigError
+from atls.core.errors import ConfigError
 from atls.sweep.table import read_table, write_table
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -405,27 +405,25 @@ def test_same_table_on_ray(tmp_path):
 # --- the report in a browser -------------------------------------------------------------------------
 
 
-def test_report_renders_in_headless_chromium(bench):
-    browser = pytest.importorskip("atls.browser")
-    if browser.find_chromium() is None:
-        pytest.skip("Chromium is not installed (apt-get install -y chromium)")
-    from atls.png import png_pixels
+def test_report_renders_in_headless_chromium(bench, page, page_watch):
+    """The report in the system Chromium (pytest-playwright, tests/conftest.py): no errors, nothing
+    fetched from outside, every image loaded, the leaderboard drawn without scrolling."""
+    import io
 
-    with browser.Browser(width=1280, height=900) as b:
-        page = b.new_page()
-        page.goto((bench["folder"] / "report.html").resolve().as_uri())
-        rect = page.evaluate("JSON.stringify(document.getElementById('leaderboard').getBoundingClientRect())")
-        rows = page.evaluate("document.querySelectorAll('#leaderboard tr').length")
-        images = page.evaluate("Array.from(document.images).every(i => i.complete && i.naturalWidth > 0)")
-        png = page.screenshot()
-        errors, requests = page.errors, list(page.requests)
-    r = json.loads(rect)
-    assert errors == []
-    assert [u for u in requests if u.split(":", 1)[0] not in ("file", "data", "blob", "about")] == []
+    from PIL import Image
+
+    page.set_viewport_size({"width": 1280, "height": 900})
+    page.goto((bench["folder"] / "report.html").resolve().as_uri())
+    r = page.locator("#leaderboard").bounding_box()
+    rows = page.locator("#leaderboard tr").count()
+    images = page.evaluate("Array.from(document.images).every(i => i.complete && i.naturalWidth > 0)")
+    with Image.open(io.BytesIO(page.screenshot())) as im:
+        shot = im.convert("RGB")
+    assert page_watch.errors == []
+    assert page_watch.external_requests == []
     assert images and rows == 1 + 5  # a head and one row per scaler
-    assert 0 <= r["top"] and r["top"] + r["height"] <= 900 and r["width"] > 200  # visible without scrolling
-    w, h, pixels = png_pixels(png)
-    assert (w, h) == (1280, 900)
-    inside = [pixels[y][3 * x:3 * x + 3] for y in range(int(r["top"]), int(r["top"] + r["height"]), 4)
-              for x in range(int(r["left"]), int(r["left"] + r["width"]), 4)]
-    assert sum(1 for p in inside if p != b"\xff\xff\xff") > 0.05 * len(inside)  # the table is drawn, not blank
+    assert 0 <= r["y"] and r["y"] + r["height"] <= 900 and r["width"] > 200  # visible without scrolling
+    assert shot.size == (1280, 900)
+    inside = [shot.getpixel((x, y)) for y in range(int(r["y"]), int(r["y"] + r["height"]), 4)
+              for x in range(int(r["x"]), int(r["x"] + r["width"]), 4)]
+    assert sum(1 for p in inside if p != (255, 255, 255)) > 0.05 * len(inside)  # the table is drawn, not blank

@@ -12,9 +12,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from atls.bounds import KBE, acceleration_bounds, velocity_bound
-from atls.paths import Ellipse
-from atls.robots import InverseDynamics, load_robot
+from atls.core.bounds import KBE, JointTorque, JointVelocity, acceleration_bounds, intersect, velocity_bound
+from atls.core.paths import Ellipse
+from atls.sim.robots import InverseDynamics, load_robot
 
 REPO = Path(__file__).resolve().parents[1]
 MODEL = REPO / "models" / "cartesian_planar.xml"
@@ -303,3 +303,36 @@ def test_zero_b1_joint_out_of_range_is_infeasible(robot):
     b = kbe.evaluate(0.0, 0.0, np.array([-0.05, 0.0]), np.zeros(2))  # b2_1 = 10 N
     b1_2 = 3.88 * 0.8
     assert (b.u_min, b.u_max) == (pytest.approx(-15.0 / b1_2), pytest.approx(15.0 / b1_2))
+
+def test_the_kbe_intersects_its_list_of_constraints(robot):
+    """The KBE holds its constraints as a list, (6) then (7); another list is intersected: a tighter
+    velocity range lowers xdot^+ and leaves the acceleration bounds' bits as they were."""
+    path, x, xdot, q, qdot = paper_ellipse(), 1.1, 0.7, np.array([0.2, 0.6]), np.array([0.3, 0.1])
+    kbe = KBE(InverseDynamics(robot), path, robot.limits, KP, KV)
+    assert kbe.kinds() == ("joint_torque", "joint_velocity")
+    assert [type(c) for c in kbe.constraints] == [JointTorque, JointVelocity]
+    b = kbe.evaluate(x, xdot, q, qdot)
+    want = acceleration_bounds(kbe.b1.tolist(), kbe.b2.tolist(), kbe.tau_min, kbe.tau_max)
+    assert (b.u_min, b.u_max, b.v_min) == (*want, 0.0)
+    assert b.v_max == velocity_bound(kbe.g[1].tolist(), kbe.qdot_min, kbe.qdot_max)
+    tight = JointVelocity((0.5 * robot.limits.qdot_min).tolist(), (0.5 * robot.limits.qdot_max).tolist())
+    listed = KBE(InverseDynamics(robot), path, robot.limits, KP, KV, constraints=kbe.constraints + (tight,))
+    c = listed.evaluate(x, xdot, q, qdot)
+    assert (c.u_min, c.u_max) == (b.u_min, b.u_max) and c.v_max == pytest.approx(0.5 * b.v_max, rel=1e-15)
+
+
+def test_intersect_keeps_unknown_and_infeasible_bounds():
+    inf, nan = math.inf, math.nan
+    assert intersect([(-1.0, 2.0, inf), (-inf, inf, 3.0), (-0.5, 5.0, 4.0)]) == (-0.5, 2.0, 0.0, 3.0)
+    u_min, u_max, _, v_max = intersect([(nan, nan, inf), (-inf, inf, 3.0)])
+    assert math.isnan(u_min) and math.isnan(u_max) and v_max == 3.0
+    assert intersect([(-inf, inf, 3.0), (inf, -inf, inf)])[:2] == (inf, -inf)
+
+
+def test_a_constraint_needing_what_the_model_lacks_is_refused(robot):
+    class Positions:  # a dynamics model with no inertia_times, which the torque constraint needs
+        def tau(self, q, v, a):
+            return a
+
+    with pytest.raises(TypeError, match="no inertia_times"):
+        KBE(Positions(), paper_ellipse(), robot.limits, KP, KV)

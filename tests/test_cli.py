@@ -68,16 +68,16 @@ def test_refuses_to_overwrite_unless_forced(tmp_path, capsys):
 
 
 def test_crash_leaves_no_half_written_file(tmp_path, monkeypatch):
-    from atls import outputs
+    from atls.outputs import atomic
 
     target = tmp_path / "x.json"
-    outputs.write_json(target, {"a": 1})
+    atomic.write_json(target, {"a": 1})
 
     class Boom(Exception):
         pass
 
     with pytest.raises(Boom):
-        with outputs.atomic_path(target) as tmp:
+        with atomic.atomic_path(target) as tmp:
             tmp.write_text('{"half')
             raise Boom
     assert json.loads(target.read_text()) == {"a": 1}

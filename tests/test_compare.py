@@ -19,9 +19,10 @@ import pytest
 from rerun.chunk import RrdReader
 
 from atls.cli import main
-from atls.compare import DEFAULT_SCALERS, compare
-from atls.config import KindSpec, load_experiment
-from atls.prepare import prepare
+from atls.experiment.compare import DEFAULT_SCALERS, compare
+from atls.experiment.config import load_experiment
+from atls.experiment.spec import KindSpec
+from atls.experiment.prepare import prepare
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 

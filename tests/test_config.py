@@ -12,8 +12,9 @@ import tomllib
 import pytest
 
 from atls.cli import main
-from atls.config import ConfigError, load_experiment
-from atls.prepare import prepare
+from atls.core.errors import ConfigError
+from atls.experiment.config import load_experiment
+from atls.experiment.prepare import prepare
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -199,7 +200,7 @@ scaler = "atls"
 
 def test_gains_that_make_the_sampled_loop_unstable_are_warned_about(tmp_path, capsys):
     """A light last link with kv = 20: H^-1 Kv T is large and the 1 kHz loop of (8) is unstable."""
-    from atls.errors import GainWarning
+    from atls.core.errors import GainWarning
 
     with pytest.warns(GainWarning, match=r"controller\.kp/controller\.kv: .* unstable .* joint j3"):
         p = prepare(load_experiment(_wrist_config(tmp_path, [400.0, 400.0, 400.0], [40.0, 40.0, 20.0])))

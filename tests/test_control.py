@@ -22,13 +22,14 @@ import mujoco
 import numpy as np
 import pytest
 
-import atls.plant
-from atls.config import KindSpec, load_experiment
-from atls.control import ComputedTorque
-from atls.paths import Ellipse, joint_reference
-from atls.robots import InverseDynamics, load_robot
-from atls.prepare import prepare
-from atls.run import run
+import atls.sim.plant
+from atls.experiment.config import load_experiment
+from atls.experiment.spec import KindSpec
+from atls.sim.control import ComputedTorque
+from atls.core.paths import Ellipse, joint_reference
+from atls.sim.robots import InverseDynamics, load_robot
+from atls.experiment.prepare import prepare
+from atls.experiment.run import run
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -113,7 +114,7 @@ def _runs(experiment, name, monkeypatch, **changes):
     assert mujoco.get_mjcb_control() is None
     rec = _Recorder()
     with monkeypatch.context() as mp:
-        mp.setattr(atls.plant.Plant, "run", lambda self, *a: rec(self, *a))
+        mp.setattr(atls.sim.plant.Plant, "run", lambda self, *a: rec(self, *a))
         perm = run(prepare(e), spec, plant_loop="Python")
     assert mujoco.get_mjcb_control() is None
     return e, ref, perm, rec
@@ -185,14 +186,14 @@ def test_permanent_callback_equals_plant_run(experiment, monkeypatch, integrator
 def test_plant_run_calls_the_callback_once_per_period_under_rk4(experiment, monkeypatch):
     e = dataclasses.replace(experiment, duration=DURATION)
     seen = {}
-    orig = atls.plant.Plant.run
+    orig = atls.sim.plant.Plant.run
 
     def spy(self, callback, n_samples, substeps, clipped):
         seen["cb"] = callback
         orig(self, callback, n_samples, substeps, clipped)
         seen["n"] = n_samples
 
-    monkeypatch.setattr(atls.plant.Plant, "run", spy)
+    monkeypatch.setattr(atls.sim.plant.Plant, "run", spy)
     res = run(prepare(e), e.run("filter"), plant_loop="Python")
     # installed for the first of the period's ten RK4 steps: 4 calls, one of them a sample
     assert seen["cb"].calls == 4 * seen["n"]
@@ -210,7 +211,7 @@ def test_samples_are_taken_at_exactly_k_T(experiment, monkeypatch):
     would depend on the physics timestep (see test_plant's no_filter convergence), and
     the logged t = k T would not be the time at which r, rdot, xddot were evaluated.
     """
-    orig = atls.plant.Plant.run
+    orig = atls.sim.plant.Plant.run
     for h in (1e-4, 5e-5):
         seen = {}
 
@@ -218,7 +219,7 @@ def test_samples_are_taken_at_exactly_k_T(experiment, monkeypatch):
             seen["scaler"] = callback.scaler = _CountingScaler(callback.scaler, self.data)
             return orig(self, callback, *args)
 
-        monkeypatch.setattr(atls.plant.Plant, "run", spy)
+        monkeypatch.setattr(atls.sim.plant.Plant, "run", spy)
         e = dataclasses.replace(experiment, duration=2.5, timestep=h)
         res = run(prepare(e), e.run("no_filter"), plant_loop="Python")
         k = np.arange(res.log.length)
@@ -326,7 +327,7 @@ def test_callback_maps_torques_through_gears_and_actuator_order(experiment, tmp_
     e = dataclasses.replace(experiment, model=str(p), limits={"tau_max": (15.0, 15.0)},
                             **_fast_no_filter(experiment))
     rec = _Recorder()
-    monkeypatch.setattr(atls.plant.Plant, "run", lambda self, *a: rec(self, *a))
+    monkeypatch.setattr(atls.sim.plant.Plant, "run", lambda self, *a: rec(self, *a))
     res = run(prepare(dataclasses.replace(e, duration=DURATION)), e.run("no_filter"), plant_loop="Python")
     n, s = rec.n_samples, rec.substeps
     tau = res.log.tau

@@ -13,6 +13,8 @@ PROMISES = {
     "own_scaler.py": ["uniform_slowdown", "atls completes in"],
     "own_robot_urdf.py": ["consistency", "e_max"],
     "sweep_analysis.py": ["e_max [m] against the true q", "failed runs: 0"],
+    "from_objects.py": ["planar_2r_objects: 3 runs", "filter_margin", "completes in"],
+    "core_only.py": ["reached the end of the path after", "simulators and plotting loaded: none"],
 }
 
 

@@ -14,16 +14,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from atls import robot_data, urdf
+from atls.sim import robot_data, urdf
 from atls.bench.suite import parse_suite
 from atls.cli import main
-from atls.config import ConfigWarning, load_experiment, parse_experiment, read_toml
-from atls.errors import ConfigError, GainWarning, ModelError
-from atls.gains import advise, check_gains
-from atls.paths import KINDS as PATH_KINDS
-from atls.prepare import build_kind, load_experiment_robot, prepare
-from atls.robots import InverseDynamics, load_robot
-from atls.timelaws import KINDS as TIMELAW_KINDS
+from atls.experiment.config import load_experiment, parse_experiment, read_toml
+from atls.experiment.spec import ConfigWarning
+from atls.core.errors import ConfigError, GainWarning, ModelError
+from atls.sim.gains import advise, check_gains
+from atls.core.paths import KINDS as PATH_KINDS
+from atls.experiment.prepare import build_kind, load_experiment_robot, prepare
+from atls.sim.robots import InverseDynamics, load_robot
+from atls.core.timelaws import KINDS as TIMELAW_KINDS
 
 REPO = Path(__file__).resolve().parents[1]
 SPLINE = REPO / "experiments" / "planar_2r_spline.toml"
@@ -360,7 +361,7 @@ def test_equal_position_bounds_load_without_mujocos_printed_warning(tmp_path, ca
     path = robot_data.robots_dir() / "double_pendulum_description/urdf/double_pendulum.urdf"
     assert urdf.equal_limits(urdf.parse(path)) == ["joint1", "joint2"]
     robot = load_robot(path, effort=5.0, velocity=2.0)
-    from atls.urdf_robot import visual_model
+    from atls.sim.urdf_robot import visual_model
 
     visual_model(path)  # the recording's model parses the URDF again
     out, err = capfd.readouterr()
@@ -437,7 +438,7 @@ def test_gains_that_overflow_the_sampled_loop_make_an_infinite_mode(tmp_path):
     that overflows, and advice computed without an error (this was numpy's LinAlgError)."""
     e = load_experiment(SPLINE)
     robot = load_experiment_robot(e)
-    from atls.paths import JointSpline
+    from atls.core.paths import JointSpline
 
     path = JointSpline(e.path.params["waypoints"])
     dynamics = InverseDynamics(robot)

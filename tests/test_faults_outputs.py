@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pytest
 
-from atls.errors import OutputExists
-from atls.outputs import claimed, lock_path
+from atls.core.errors import OutputExists
+from atls.outputs.atomic import claimed, lock_path
 from test_faults import PAPER_TEXT, leftovers
 
 EXPERIMENT = "planar_2r_spline"

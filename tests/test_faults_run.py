@@ -20,9 +20,10 @@ import mujoco
 import pytest
 from conftest import on_import_path
 
-from atls import api, run as run_module
-from atls.config import RunSpec
-from atls.figures import FIGURE_FILES
+from atls import api
+from atls.experiment import run as run_module
+from atls.experiment.spec import RunSpec
+from atls.outputs.figures import FIGURE_FILES
 from atls.scalers import ScalerError
 
 REPO_ROOT = Path(__file__).resolve().parents[1]

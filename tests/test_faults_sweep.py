@@ -23,8 +23,8 @@ from conftest import on_import_path
 
 from atls import sweep as sw
 from atls.cli import main
-from atls.config import ConfigError
-from atls.errors import GainWarning
+from atls.core.errors import ConfigError
+from atls.core.errors import GainWarning
 from atls.sweep.runner import WRITE_CAP_S
 from atls.sweep.table import TABLE_FORMAT, read_metadata, read_table, write_table
 
@@ -301,7 +301,7 @@ def test_unguarded_script_with_workers_is_refused_before_any_run(tmp_path):
     done = subprocess.run([sys.executable, "go.py"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert done.returncode == 1
     last = done.stderr.strip().splitlines()[-1]
-    assert last.startswith("atls.errors.UsageError: atls.api.sweep: workers: ")
+    assert last.startswith("atls.core.errors.UsageError: atls.api.sweep: workers: ")
     assert 'if __name__ == "__main__":' in last and "workers=1" in last and "go.py, line 3" in last
     assert not (tmp_path / "out" / "tiny" / "runs.parquet").exists()
 

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from atls.config import load_experiment
-from atls.figures import FIGURE_FILES, paper_figures, select_runs
-from atls.prepare import prepare
-from atls.run import run
+from atls.experiment.config import load_experiment
+from atls.outputs.figures import FIGURE_FILES, paper_figures, select_runs
+from atls.experiment.prepare import prepare
+from atls.experiment.run import run
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -92,7 +92,7 @@ def test_infinite_bounds_are_drawn(experiment, tmp_path):
 
 def test_labels_say_what_is_drawn(experiment):
     """Fig. 6(c) and Fig. 8 name the torque they show (the command (8), before saturation)."""
-    from atls.figures import make_paper_figures
+    from atls.outputs.figures import make_paper_figures
 
     _, s, runs = experiment
     figs = make_paper_figures(list(runs.values()), s)
@@ -104,7 +104,7 @@ def test_labels_say_what_is_drawn(experiment):
 
 
 def test_overlay_axes_in_units_and_r_above_the_runs(experiment):
-    from atls.overlay import make_overlay_figure
+    from atls.outputs.overlay import make_overlay_figure
 
     _, s, runs = experiment
     results = [runs["no_filter"], runs["filter"]]

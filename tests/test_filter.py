@@ -1,4 +1,4 @@
-"""Tests of the ATLS filter (atls/filter.py) against the claims of Sec. III of
+"""Tests of the ATLS filter (atls/core/filter.py) against the claims of Sec. III of
 Gerelli & Guarino Lo Bianco, IEEE TIE 2009 (Problem 2 and eqs. 17-31) and the
 behaviour on degenerate inputs documented in the module docstring.
 
@@ -6,7 +6,7 @@ Every claim is checked on many seeded random cases with asymmetric bounds; the
 optimality claims are checked against an independent linear program over the
 input sequence (scipy.optimize.linprog / HiGHS) and, for 2000 long rest-to-rest
 moves, against the exact discrete minimum in rational arithmetic
-(atls.pathfilter.rest_to_rest_min_steps, itself checked against HiGHS in
+(atls.core.pathfilter.rest_to_rest_min_steps, itself checked against HiGHS in
 tests/test_pathfilter.py).  Section 8 holds every reproduction of issue 12.
 
 Tolerances used throughout (``scale = max(1, |r|)``):
@@ -38,9 +38,9 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from scipy.optimize import linprog
 from scipy.sparse import coo_matrix
 
-import atls.filter as filter_module
-from atls.filter import ACCEL_CAP, ACCEL_LIMIT, VEL_RTOL, ZERO_MARGIN, ATLSFilter, Bounds, Sample, control_law
-from atls.pathfilter import rest_to_rest_min_steps
+import atls.core.filter as filter_module
+from atls.core.filter import ACCEL_CAP, ACCEL_LIMIT, VEL_RTOL, ZERO_MARGIN, ATLSFilter, Bounds, Sample, control_law
+from atls.core.pathfilter import rest_to_rest_min_steps
 
 INF = math.inf
 NAN = math.nan
@@ -311,7 +311,7 @@ def test_dead_beat_from_the_switching_line(from_above):
 
 # ------------------------------ 2b. minimum time against the exact discrete optimum
 # Rest to rest, the exact minimum N* is a closed formula in rational arithmetic
-# (atls.pathfilter.rest_to_rest_min_steps, checked against HiGHS in test_pathfilter.py).
+# (atls.core.pathfilter.rest_to_rest_min_steps, checked against HiGHS in test_pathfilter.py).
 # "Settled at k": |x_j - r| <= SETTLE_RTOL max(1, |r|) and T |xdot_j| <= SETTLE_RTOL max(1, |r|)
 # for every j >= k (checked over the window up to N* + 3; the filter is dead-beat after it).
 
@@ -1104,7 +1104,7 @@ def test_acceleration_bounds_beyond_the_cap():
 def test_huge_initial_state_refused_and_huge_position_frozen_only_without_compensation():
     """Defect 5: x0 = xdot0 = 1e308 with T = 1e3 overflowed at k = 1: refused now (STATE_LIMIT).
     x0 = 1e15 with xdot = 1: the plain state does not move (T xdot is under half an ulp of x;
-    documented in atls.pathfilter.PathState); the compensated state moves."""
+    documented in atls.core.pathfilter.PathState); the compensated state moves."""
     with pytest.raises(ValueError, match=r"\bx0\b"):
         ATLSFilter(1e3, 1e308, 1e308)
     with pytest.raises(ValueError, match=r"\bxdot0\b"):
@@ -1119,14 +1119,14 @@ def test_huge_initial_state_refused_and_huge_position_frozen_only_without_compen
 
 
 def test_core_in_use_is_exported_and_a_fallback_warns():
-    """Defect 6: the core in use is atls.filter.IMPLEMENTATION; a C core that was expected but
-    does not load (or is stale) gives a CoreFallbackWarning at import; ATLS_PURE_PYTHON=1 gives none."""
+    """Defect 6: the core in use is atls.core.filter.IMPLEMENTATION; a C core that was expected but
+    does not load (or is stale) gives a CoreFallbackWarning on first use; ATLS_PURE_PYTHON=1 gives none."""
     assert filter_module.IMPLEMENTATION in ("C", "Python")
-    code = ("import sys, warnings; warnings.simplefilter('error'); sys.modules['atls._cfilter'] = None\n"
-            "try:\n    import atls.filter\nexcept Warning as w:\n    print(type(w).__name__, w)\n")
+    code = ("import sys, warnings; warnings.simplefilter('error'); sys.modules['atls.core._cfilter'] = None\n"
+            "try:\n    import atls.core.filter as f; f.IMPLEMENTATION\nexcept Warning as w:\n    print(type(w).__name__, w)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.startswith("CoreFallbackWarning") and "atls._cfilter does not import" in out
-    code = ("import warnings; warnings.simplefilter('error'); import atls.filter as f; "
+    assert out.startswith("CoreFallbackWarning") and "atls.core._cfilter does not import" in out
+    code = ("import warnings; warnings.simplefilter('error'); import atls.core.filter as f; "
             "print(f.IMPLEMENTATION, f.C_CORE_PROBLEM)")
     env = {**__import__("os").environ, "ATLS_PURE_PYTHON": "1"}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env).stdout

@@ -1,4 +1,4 @@
-"""The C core of the filter (atls/_cfilter.c) against the pure-Python reference: identical bits,
+"""The C core of the filter (atls/core/_cfilter.c) against the pure-Python reference: identical bits,
 the same exceptions, in ordinary and in extreme ranges, with both state arithmetics."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from atls import ATLSFilter, Bounds
-from atls import filter as filt
+from atls.core import filter as filt
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -66,7 +66,7 @@ def test_long_random_runs_agree():
 
 
 def test_control_law_agrees():
-    from atls._cfilter import control_law as c_law
+    from atls.core._cfilter import control_law as c_law
 
     rng = random.Random(3)
     for _ in range(20000):
@@ -138,7 +138,7 @@ def test_compiled_without_contraction():
     """Identical bits need IEEE doubles without fused multiply-add (GCC's default on aarch64)."""
     ext = tomllib.loads((REPO_ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["ext-modules"]
     assert "-ffp-contract=off" in ext[0]["extra-compile-args"]
-    from atls import _cfilter
+    from atls.core import _cfilter
 
     assert _cfilter.CORE_VERSION == filt.CORE_VERSION
 
@@ -152,7 +152,7 @@ def test_import_check_rejects_a_core_with_other_bits(monkeypatch):
 
     assert filt._cores_agree(filt._Core)
     assert not filt._cores_agree(Contracted)
-    from atls import _cfilter
+    from atls.core import _cfilter
 
     monkeypatch.setattr(_cfilter, "CONSTANTS", {**_cfilter.CONSTANTS, "ACCEL_LIMIT": 1e9})
     core, name, problem = filt._load_core()
@@ -163,7 +163,7 @@ def test_import_check_rejects_a_core_with_other_bits(monkeypatch):
 
 
 def test_cores_take_the_same_constructor_arguments():
-    from atls._cfilter import Core
+    from atls.core._cfilter import Core
 
     for args in [(1e-3, 0, 0), (np.float64(1e-3), np.int32(1), True)]:
         c, p = Core(*args, filt.Sample), filt.PyCore(*args, filt.Sample)

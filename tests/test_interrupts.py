@@ -1,4 +1,4 @@
-"""atls.interrupts: an interrupt whose KeyboardInterrupt Python swallowed still publishes nothing."""
+"""atls.experiment.interrupts: an interrupt whose KeyboardInterrupt Python swallowed still publishes nothing."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import weakref
 
 import pytest
 
-from atls import interrupts
-from atls.outputs import MARKER, staged
+from atls.experiment import interrupts
+from atls.outputs.atomic import MARKER, staged
 
 
 class _Node:

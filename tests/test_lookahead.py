@@ -1,4 +1,4 @@
-"""The look-ahead: the path's controllable velocity (atls/lookahead.py) and the
+"""The look-ahead: the path's controllable velocity (atls/core/lookahead.py) and the
 ``atls_lookahead`` scaler (atls/scalers/atls_lookahead.py).
 
 Unit checks of the backward pass (the dynamics along the path, the profile
@@ -24,8 +24,9 @@ import pytest
 
 from atls import scalers
 from atls.cli import run_experiment
-from atls.config import RunSpec, load_experiment
-from atls.lookahead import (
+from atls.experiment.config import load_experiment
+from atls.experiment.spec import RunSpec
+from atls.core.lookahead import (
     DEFAULT_GRID,
     DEFAULT_MARGIN,
     acceleration_range,
@@ -33,8 +34,9 @@ from atls.lookahead import (
     optimal_time,
     path_dynamics,
 )
-from atls.robots import InverseDynamics, Limits
-from atls.prepare import prepare
+from atls.core.dynamics import Limits
+from atls.sim.robots import InverseDynamics
+from atls.experiment.prepare import prepare
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -239,7 +241,7 @@ def test_discretisation_torque_error_is_within_the_margin(paper):
 def test_optimal_time_matches_toppra(too_fast):
     """With margin 0 the forward pass under ``v_c`` is the time-optimal time: it agrees
     with TOPP-RA (the ``toppra`` peer: another discretisation, another solver)."""
-    toppra_peer = pytest.importorskip("atls.scalers.toppra_peer")
+    toppra_peer = pytest.importorskip("atls.scalers.toppra")
     e, s, dyn = too_fast
     lim = s.robot.limits
     mine = optimal_time(controllable_velocity(dyn, s.path, lim, margin=0.0, n_grid=4000))

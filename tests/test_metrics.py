@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from atls.log import Log
-from atls.metrics import COMPLETION_TOL, compute_metrics
-from atls.robots import Limits
+from atls.sim.log import Log
+from atls.experiment.metrics import COMPLETION_TOL, compute_metrics
+from atls.core.dynamics import Limits
 
 T, H = 1e-3, 1e-4
 INF, NAN = math.inf, math.nan

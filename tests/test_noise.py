@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from atls.noise import NoiseSpec, Sensor
+from atls.sim.noise import NoiseSpec, Sensor
 
 
 def _measure_all(sensor: Sensor, qpos: np.ndarray, qvel: np.ndarray):

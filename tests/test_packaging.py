@@ -30,3 +30,15 @@ def test_every_listed_package_exists() -> None:
     for name in settings["packages"]:
         folder = REPO_ROOT / dirs.get(name, name.replace(".", "/"))
         assert (folder / "__init__.py").is_file(), f"{name}: no {folder / '__init__.py'}"
+
+
+def test_every_extension_is_named_after_its_source() -> None:
+    # atls/core/_cfilter.c builds atls.core._cfilter, inside a listed package: a stale name would
+    # build a module that atls.core.compiled never imports (and the Python fall-back would run)
+    settings = _setuptools()
+    exts = {e["name"]: e["sources"] for e in settings["ext-modules"]}
+    assert sorted(exts) == ["atls.core._cfilter", "atls.sim._ccycle", "atls.sim._cplant"]
+    for name, sources in exts.items():
+        assert sources == [name.replace(".", "/") + ".c"]
+        assert (REPO_ROOT / sources[0]).is_file(), sources[0]
+        assert name.rpartition(".")[0] in settings["packages"]

@@ -1,4 +1,4 @@
-"""The shared pieces of the path filters (atls/pathfilter.py), each against its stated rule,
+"""The shared pieces of the path filters (atls/core/pathfilter.py), each against its stated rule,
 and the exact-minimum oracle against an independent linear program (HiGHS).
 
 The filters' own claims, which these pieces serve, are tests/test_filter.py (the ATLS filter),
@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from atls import pathfilter as pf
-from atls.filter import ATLSFilter, Bounds, PyCore
-from atls.pathfilter import (
+from atls.core import pathfilter as pf
+from atls.core.filter import ATLSFilter, Bounds, PyCore
+from atls.core.pathfilter import (
     ACCEL_CAP, ACCEL_LIMIT, V_LIMIT, VEL_RTOL, BoundConditioner, CompensatedState, PathState,
     ReferenceHold, accel_range, keep_velocity, midpoint_input, rest_to_rest_min_steps, two_sum, widen_to_zero,
     zero_margin,

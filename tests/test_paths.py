@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from atls.paths import Ellipse, joint_reference
+from atls.core.paths import Ellipse, joint_reference
 
 
 def _random_ellipse(rng: np.random.Generator, n: int) -> Ellipse:

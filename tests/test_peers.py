@@ -16,16 +16,17 @@ import numpy as np
 import pytest
 
 from atls import scalers
-from atls.config import KindSpec, RunSpec, load_experiment
-from atls.filter import Bounds, control_law
-from atls.robots import InverseDynamics
-from atls.prepare import prepare
-from atls.run import run
-from atls.timelaws import TimeLawInverse
+from atls.experiment.config import load_experiment
+from atls.experiment.spec import KindSpec, RunSpec
+from atls.core.filter import Bounds, control_law
+from atls.sim.robots import InverseDynamics
+from atls.experiment.prepare import prepare
+from atls.experiment.run import run
+from atls.core.timelaws import TimeLawInverse
 from atls.scalers.symmetric import SymmetricFilter, symmetric_law
-from atls.lookahead import path_dynamics
-from atls.scalers.toppra_peer import _torque_residual, time_optimal_profile
-from atls.timelaws import PiecewisePolynomial, Trapezoidal, paper_timelaw
+from atls.core.lookahead import path_dynamics
+from atls.scalers.toppra import _torque_residual, time_optimal_profile
+from atls.core.timelaws import PiecewisePolynomial, Trapezoidal, paper_timelaw
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -338,7 +339,7 @@ def test_peer_runs_on_an_arm_with_gravity(arm_feasible, name):
         assert m.t_complete < s.timelaw.t_end  # the optimum is faster than r
 
 
-# --- the shared pieces (atls/pathfilter.py) in the peers ---------------------------------------
+# --- the shared pieces (atls/core/pathfilter.py) in the peers ---------------------------------------
 
 EXTREME = [
     Bounds(-2.0, 1.0, math.inf, 0.5),  # wrong-side infinite lower velocity bound: keeps the previous
@@ -353,7 +354,7 @@ EXTREME = [
 
 
 def test_peers_are_built_from_the_shared_pieces(paper):
-    from atls.pathfilter import BoundConditioner, PathState, ReferenceHold
+    from atls.core.pathfilter import BoundConditioner, PathState, ReferenceHold
 
     _, s = paper
     f = SymmetricFilter(1e-3)
@@ -381,7 +382,7 @@ def test_symmetric_filter_conditions_as_the_atls_filter():
     """NaN or wrong-side infinite bounds keep the previous value, a non-finite reference is
     extrapolated (it used to be replaced by the filter's own state): with symmetric bounds the
     symmetric filter and the ATLS filter are the same filter, sample for sample."""
-    from atls.filter import ATLSFilter
+    from atls.core.filter import ATLSFilter
 
     T = 1e-3
     f, g = SymmetricFilter(T, 0.2), ATLSFilter(T, 0.2)

@@ -11,12 +11,13 @@ import numpy as np
 import pytest
 
 from atls import scalers
-from atls.config import KindSpec, RunSpec, load_experiment
-from atls.plant import Plant, actuator_map, constraint_free
-from atls.robots import load_robot
-from atls.prepare import prepare
-from atls.run import run
-from atls.summary import summary_row
+from atls.experiment.config import load_experiment
+from atls.experiment.spec import KindSpec, RunSpec
+from atls.sim.plant import Plant, actuator_map, constraint_free
+from atls.sim.robots import load_robot
+from atls.experiment.prepare import prepare
+from atls.experiment.run import run
+from atls.experiment.summary import summary_row
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -237,7 +238,7 @@ def test_callback_uninstalled_when_the_callback_raises_in_plant_run():
     assert mujoco.get_mjcb_control() is None
 
 
-# MuJoCo's constraint stage, skipped where it is idle (atls.plant.constraint_free)
+# MuJoCo's constraint stage, skipped where it is idle (atls.sim.plant.constraint_free)
 
 _TWO_BODIES = """<mujoco><compiler autolimits="true"/><option timestep="1e-3">{flags}</option><worldbody>
 <body><joint name="a" type="slide" axis="1 0 0"{joint}/><geom name="g1" type="box" size=".1 .1 .1"{geom}/></body>

@@ -1,4 +1,4 @@
-"""The compiled plant loop (atls/_cplant.c) and the lean control cycle (atls/cycle.py, atls/_ccycle.c)
+"""The compiled plant loop (atls/sim/_cplant.c) and the lean control cycle (atls/sim/cycle.py, atls/sim/_ccycle.c)
 against the reference, the Python loop with the callback: the same bits in every logged value, count
 and metric, on every run of every experiment in experiments/ (issue 14); and the loop's own
 guarantees (MuJoCo errors, installed callbacks, version binding, the fall-back and its warning)."""
@@ -17,19 +17,22 @@ import mujoco
 import numpy as np
 import pytest
 
-from atls import cycle, plant, scalers
-from atls.compare import TimedScaler
-from atls.config import RunSpec, load_experiment
-from atls.noise import NoiseSpec
-from atls.prepare import prepare
-from atls.run import choose, run
+from atls.core.bounds import KBE, JointVelocity, ReferenceEvaluator
+from atls.sim import cycle, plant
+from atls import scalers
+from atls.experiment.compare import TimedScaler
+from atls.experiment.config import load_experiment
+from atls.experiment.spec import RunSpec
+from atls.sim.noise import NoiseSpec
+from atls.experiment.prepare import prepare
+from atls.experiment.run import choose, run
 from atls.scalers import PathSample
-from atls.scalers.atls_filter import ATLSScaler
-from atls.summary import summary_row
+from atls.scalers.atls import ATLSScaler
+from atls.experiment.summary import summary_row
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 COMPILED = plant.IMPLEMENTATION == "C" and cycle.IMPLEMENTATION == "C"
-needs_c = pytest.mark.skipif(not COMPILED, reason="atls._cplant / atls._ccycle not built")
+needs_c = pytest.mark.skipif(not COMPILED, reason="atls.sim._cplant / atls.sim._ccycle not built")
 
 MAX_DURATION = 4.0
 """Runs are cut to this many seconds (the paper's first time-law break, the saturations, the 'too fast'
@@ -103,7 +106,7 @@ def sweep_template():
 @needs_c
 @pytest.mark.parametrize("scaler", ["none", "atls", "atls_lookahead", "dahl_nielsen", "symmetric", "ruckig", "toppra"])
 def test_every_builtin_scaler_with_dropouts_and_model_mismatch(scaler, sweep_template):
-    """Each scaler of the sweep (its KBE routed through the kernel), noise at twice the paper's with 2 %
+    """Each scaler of the sweep (its KBE evaluated by the kernel), noise at twice the paper's with 2 %
     dropouts, the model's masses 20 % high."""
     spec = RunSpec("noise", scaler, scalers.effective(scaler), NoiseSpec("uniform", 4e-2, 0.16, seed=5, nan_rate=0.02),
                    mass_scale=1.2)
@@ -161,7 +164,7 @@ class _NaNScaler:
 
 @needs_c
 def test_foreign_terms_and_held_torque():
-    """A wrapped scaler (its KBE not routed: its terms are copied into the kernel) and a non-finite
+    """A wrapped scaler (it declares no KBE: its terms are copied into the kernel) and a non-finite
     command (the previous torque is held) give the reference's bits too."""
     e = load_experiment("paper_cartesian").replace(duration=0.6)
     p = prepare(e)
@@ -191,11 +194,52 @@ def test_an_error_in_the_cycle_hands_the_kbe_back():
         spec = RunSpec("boom", "test_raising_atls")
         with pytest.raises(KeyError, match="boom at 5"):
             run(p, spec)
-        kbe = p.scaler(spec).scaler.kbe
-        assert "evaluate" not in vars(kbe) and "terms" not in vars(kbe)
+        kbe = p.scaler(spec).scaler.kbe  # the scaler's own again, with the reference evaluator
+        assert type(kbe.evaluator) is ReferenceEvaluator and kbe.evaluate == kbe.evaluator.evaluate
     finally:
         scalers.REGISTRY.discard("test_raising_atls")
     assert mujoco.get_mjcb_control() is None
+
+
+class _SpyATLS(ATLSScaler):
+    """``atls``, noting the evaluator of the KBE it reads at each sample (the Scaler protocol's ``kbe``)."""
+
+    name = "test_spy_atls"
+    seen: list[str] = []
+
+    def sample(self, k, t, q, qdot):
+        _SpyATLS.seen.append(type(self.kbe.evaluator).__name__)
+        return super().sample(k, t, q, qdot)
+
+
+class _ListedATLS(_SpyATLS):
+    """``atls`` with a third constraint in its KBE's list (a tighter joint-velocity range): not the kernel's."""
+
+    name = "test_listed_atls"
+
+    def __init__(self, context, options):
+        super().__init__(context, options)
+        k, lim = self.kbe, context.limits
+        extra = JointVelocity((0.6 * lim.qdot_min).tolist(), (0.6 * lim.qdot_max).tolist())
+        self.kbe = KBE(k.dynamics, k.path, lim, k.kp, k.kv, k.torque_margin, constraints=k.constraints + (extra,))
+
+
+@needs_c
+@pytest.mark.parametrize("cls, in_kernel", [(_SpyATLS, "_KernelEvaluator"), (_ListedATLS, "ReferenceEvaluator")])
+def test_the_lean_cycle_evaluates_the_kbe_it_can(cls, in_kernel):
+    """The lean cycle gives the scaler, for the run, its KBE built with the kernel's evaluator where the
+    KBE's constraints are the kernel's; a KBE with others keeps its own evaluator; same bits either way."""
+    scalers.register(cls.name, options=ATLSScaler.atls_options)(cls)
+    try:
+        p = prepare(load_experiment("paper_cartesian").replace(duration=0.3), build_scalers=False)
+        spec = RunSpec("spy", cls.name)
+        _SpyATLS.seen.clear()
+        _reference_and_compiled(p, spec)
+        n = len(_SpyATLS.seen) // 3  # the reference, then each of COMBOS
+        assert set(_SpyATLS.seen[: 2 * n]) == {"ReferenceEvaluator"} and set(_SpyATLS.seen[2 * n:]) == {in_kernel}
+        assert type(p.scaler(spec).scaler.kbe.evaluator) is ReferenceEvaluator
+    finally:
+        scalers.REGISTRY.discard(cls.name)
 
 
 def _chain(n: int) -> str:
@@ -277,15 +321,16 @@ _FALLBACK = """
 import sys, warnings
 warnings.simplefilter("always")
 if sys.argv[1] == "poison":
-    sys.modules["atls._cplant"] = None  # 'import atls._cplant' raises ImportError
-    sys.modules["atls._ccycle"] = None
+    sys.modules["atls.sim._cplant"] = None  # 'import atls.sim._cplant' raises ImportError
+    sys.modules["atls.sim._ccycle"] = None
 with warnings.catch_warnings(record=True) as caught:
-    import atls.run  # imports atls.plant and atls.cycle, which warn
-    from atls import api
-    from atls.summary import summary_row
-names = sorted({w.category.__name__ for w in caught if "atls._c" in str(w.message)})
-row = summary_row(api.run(api.prepare(api.load("paper_cartesian", {"experiment.duration": 0.05})), "filter"))
-print(names, row["plant_loop"], row["control_cycle"])
+    from atls import api  # the checks run, and warn, on first use: at the latest, the run
+    from atls.experiment.summary import summary_row
+    row = summary_row(api.run(api.prepare(api.load("paper_cartesian", {"experiment.duration": 0.05})), "filter"))
+    import atls.sim.cycle  # a Python plant loop never uses the lean cycle: read, as .ci/run does, it warns
+    atls.sim.cycle.IMPLEMENTATION
+names = [w.category.__name__ for w in caught if "atls.sim._c" in str(w.message)]
+print(sorted(names), row["plant_loop"], row["control_cycle"])
 """
 
 
@@ -312,6 +357,18 @@ def test_lean_cycle_unavailable_is_refused(monkeypatch):
         cycle.LeanCycle(None, None, None, None, None, None, None, None, 1e-3)
 
 
+@needs_c
+def test_the_kernel_takes_its_buffers_by_name():
+    """The kernel is built from named buffers (KernelBuffers), each a keyword: none by position, none left out."""
+    import atls.sim._ccycle as built
+
+    with pytest.raises(TypeError, match="positional"):
+        built.Kernel(2, 3)
+    with pytest.raises(TypeError, match="needs the keyword argument n_samples"):
+        built.Kernel(n=2)
+    assert [f.name for f in dataclasses.fields(cycle.KernelBuffers)][:3] == ["n", "n_samples", "width"]
+
+
 def test_path_sample_fields_the_kernel_reads():
-    """The kernel reads a PathSample by position: the layout check at import covers it."""
+    """The kernel reads a PathSample by position: the layout check (on first use) covers it."""
     assert PathSample._fields[:7] == ("x", "xdot", "xddot", "r", "rdot", "bounds", "infeasible")

@@ -1,7 +1,7 @@
 """Plugins: a scaler, a path kind and a time-law kind from an installed package of one's own.
 
 The plugin package is written by the test into a folder with a real ``.dist-info``
-(``entry_points.txt`` declaring ``atls.scalers``, ``atls.paths``, ``atls.timelaws``), put
+(``entry_points.txt`` declaring ``atls.scalers``, ``atls.core.paths``, ``atls.core.timelaws``), put
 on ``PYTHONPATH``: ``importlib.metadata`` finds it as it finds a pip-installed package, in
 this process, in ``atls`` subprocesses, in the local pool's workers and on Ray's nodes.
 """
@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from atls.options import Option
+from atls.core.options import Option
 from atls.scalers import PathSample
 
 
@@ -93,10 +93,10 @@ slowdown = atls_demo_plugin:Slowdown
 undeclared = atls_demo_plugin:undeclared
 broken = atls_missing_module:Nothing
 
-[atls.paths]
+[atls.core.paths]
 line = atls_demo_plugin:Line
 
-[atls.timelaws]
+[atls.core.timelaws]
 cosine = atls_demo_plugin:Cosine
 """
 
@@ -217,8 +217,8 @@ def test_plugin_option_errors_are_config_errors(plugin, tmp_path):
 
 def test_undeclared_plugin_gets_its_options_unchanged(plugin):
     from atls import scalers
-    from atls.config import parse_experiment
-    from atls.prepare import prepare
+    from atls.experiment.config import parse_experiment
+    from atls.experiment.prepare import prepare
     import tomllib
 
     doc = tomllib.loads(CONFIG.format(duration=0.05))

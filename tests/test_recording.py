@@ -14,12 +14,12 @@ import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
 
-from atls.config import load_experiment
-from atls.display import display_clip
-from atls.blueprint import NOMINAL_R, RUN_COLORS, rgb
-from atls.recording import ERROR_FLOOR, TIMELINE, joint_plane, record_experiment
-from atls.prepare import prepare
-from atls.run import run
+from atls.experiment.config import load_experiment
+from atls.outputs.plots import display_clip
+from atls.outputs.blueprint import NOMINAL_R, RUN_COLORS, rgb
+from atls.outputs.recording import ERROR_FLOOR, TIMELINE, joint_plane, record_experiment
+from atls.experiment.prepare import prepare
+from atls.experiment.run import run
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -272,7 +272,7 @@ def test_compare_tab_tells_runs_apart(experiment, recorded):
 def test_a_run_with_its_own_r_gets_it_drawn(tmp_path):
     """A run whose r differs from the first run's has its own r in the compare tab, in its colour."""
     import rerun as rr
-    from atls.blueprint import build_blueprint
+    from atls.outputs.blueprint import build_blueprint
 
     path = tmp_path / "own_r.rrd"
     rec = rr.RecordingStream("atls_own_r", recording_id="own-r")
@@ -372,7 +372,7 @@ def test_display_clip():
 def test_joint_plane_only_for_cartesian_robots(experiment):
     _, s, _ = experiment
     assert joint_plane(s).labels == ("q1", "q2")
-    from atls.robots import load_robot
+    from atls.sim.robots import load_robot
 
     arm = load_robot(REPO_ROOT / "models" / "planar_2r.xml")  # two hinges: joints are angles
     assert joint_plane(SimpleNamespace(robot=arm)) is None
@@ -403,7 +403,7 @@ def test_what_a_reader_sees(experiment, recorded):
 def test_full_length_recording_opens_on_the_motion(tmp_path):
     """With the paper's 14 s the runs complete at 8 s: the time axes open on [0, 9] s, and the
     log10 error plot spans whole decades around the runs' errors."""
-    from atls.recording import _log_error_range, _time_shown
+    from atls.outputs.recording import _log_error_range, _time_shown
 
     e = load_experiment("paper_cartesian")
     s = prepare(e)

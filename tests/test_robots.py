@@ -16,7 +16,7 @@ import numpy as np
 from conftest import ARM_XML
 import pytest
 
-from atls.robots import CLOCK_SENSOR, InverseDynamics, load_robot
+from atls.sim.robots import CLOCK_SENSOR, InverseDynamics, load_robot
 
 REPO = Path(__file__).resolve().parents[1]
 MODEL = REPO / "models" / "cartesian_planar.xml"
@@ -250,7 +250,7 @@ def test_config_torque_bounds_become_the_motor_ranges():
     the overridden bounds are the motors' ranges too."""
     import mujoco
 
-    from atls.robots import load_robot
+    from atls.sim.robots import load_robot
 
     r = load_robot(REPO / "models" / "planar_2r.xml", tau_max=[100.0, 30.0])
     np.testing.assert_array_equal(r.mj_model.actuator_ctrlrange, [[-100, 100], [-30, 30]])
@@ -263,8 +263,8 @@ def test_config_torque_bounds_become_the_motor_ranges():
 
 def test_every_model_is_checked_at_load(robot, tmp_path):
     """The motors and the two libraries' agreement are checked for MJCF models too."""
-    from atls.model_checks import ActuatorError
-    from atls.robots import LimitsError
+    from atls.sim.model_checks import ActuatorError
+    from atls.sim.robots import LimitsError
 
     assert robot.consistency.rel == 0.0 and robot.consistency.states >= 3  # no bias forces, exact masses
     assert robot.urdf is None and robot.notes == ()

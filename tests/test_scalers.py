@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from atls import scalers
-from atls.config import load_experiment
-from atls.control import ComputedTorque
-from atls.paths import joint_reference
-from atls.robots import InverseDynamics
-from atls.prepare import prepare
+from atls.experiment.config import load_experiment
+from atls.sim.control import ComputedTorque
+from atls.core.paths import joint_reference
+from atls.sim.robots import InverseDynamics
+from atls.experiment.prepare import prepare
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,9 +1,11 @@
-"""scripts/screenshot_recording.py: the parts that need no browser (the tabs read from the
-.rrd, the tab titles found on an ink mask, the errors for missing programs)."""
+"""tools/screenshot_recording.py: the parts that need no browser (the tabs read from the
+.rrd, the tab titles found on an ink mask, the errors for missing programs), and one real run:
+a recording served by ``rerun --serve-web``, opened in the system Chromium through Playwright."""
 
 from __future__ import annotations
 
 import importlib.util
+import subprocess
 import sys
 import uuid
 from pathlib import Path
@@ -12,9 +14,9 @@ import numpy as np
 import pytest
 import rerun as rr
 
-from atls.recording import TIMELINE, build_blueprint
+from atls.outputs.recording import TIMELINE, build_blueprint
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "screenshot_recording.py"
+SCRIPT = Path(__file__).resolve().parents[1] / "tools" / "screenshot_recording.py"
 
 
 @pytest.fixture(scope="module")
@@ -90,6 +92,17 @@ def test_missing_programs_exit_3(shots, tiny_rrd, tmp_path, capsys):
         assert "rerun" in capsys.readouterr().err
 
 
+def test_find_chromium_honours_the_environment(shots, tmp_path, monkeypatch):
+    fake = tmp_path / "my-chrome"
+    fake.write_text("#!/bin/sh\n")
+    fake.chmod(0o755)
+    monkeypatch.setenv("ATLS_CHROMIUM", str(fake))
+    assert shots.find_chromium() == str(fake)
+    assert shots.find_chromium(str(tmp_path / "absent")) is None     # --chromium wins over the environment
+    monkeypatch.setenv("ATLS_CHROMIUM", str(tmp_path / "absent"))
+    assert shots.find_chromium() is None
+
+
 def test_bad_arguments(shots, tiny_rrd, tmp_path):
     with pytest.raises(SystemExit) as e:
         shots.main([str(tiny_rrd), "--viewport", "huge"])
@@ -138,3 +151,71 @@ def test_colours_reduced_to_a_palette(shots):
     rgb = small.convert("RGB")
     assert rgb.getpixel((5, 10)) == (31, 119, 180) and rgb.getpixel((5, 20)) == (255, 127, 14)
     assert rgb.getpixel((5, 0)) == (255, 255, 255)
+
+
+def ink_share(png: Path) -> float:
+    """The share of pixels away from the picture's most common colour: near 0 for a blank page."""
+    from PIL import Image
+
+    with Image.open(png) as im:
+        rgb = np.asarray(im.convert("RGB"), dtype=np.int16)
+    colours, counts = np.unique(rgb.reshape(-1, 3), axis=0, return_counts=True)
+    return float((np.abs(rgb - colours[counts.argmax()]).sum(axis=2) > 60).mean())
+
+
+def test_pictures_rescaled(shots):
+    """--scale: the picture's size times the factor, flat colours kept."""
+    import io
+
+    from PIL import Image
+
+    img = Image.new("RGB", (200, 100), (255, 255, 255))
+    img.paste((31, 119, 180), (0, 0, 100, 100))
+    buf = io.BytesIO()
+    img.save(buf, format="PNG")
+    with Image.open(io.BytesIO(shots.rescale(buf.getvalue(), 0.75))) as small:
+        assert small.size == (150, 75)
+        assert small.getpixel((20, 40)) == (31, 119, 180) and small.getpixel((130, 40)) == (255, 255, 255)
+
+
+@pytest.mark.slow
+def test_a_tab_of_a_recording_in_the_viewer(shots, tiny_rrd, tmp_path):
+    """The whole tool on the system Chromium, for one tab (the viewer takes 20-30 s to load on 2
+    cores; each further tab about 9 s): the viewer is drawn, not a blank or loading page, and the
+    click selected the tab asked for (the viewer opens on the first tab)."""
+    pytest.importorskip("playwright")
+    if shots.find_chromium() is None:
+        pytest.skip("Chromium is not installed (apt-get install -y chromium)")
+    out = tmp_path / "shots"
+    # Its own process, as it is used: Playwright's sync API refuses to start beside another running
+    # instance in one thread, and pytest-playwright's session-wide one may be running in this worker.
+    done = subprocess.run([sys.executable, str(SCRIPT), str(tiny_rrd), "--out", str(out), "--viewport", "800x480",
+                           "--interval", "1", "--timeout", "120", "--tab-timeout", "30", "--panels", "show",
+                           "--tabs", "compare", "-q"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stdout.split() == [str(out / "tiny_03_compare.png")]
+    files = sorted(out.glob("*.png"))
+    assert [f.name for f in files] == ["tiny_03_compare.png"]
+    from PIL import Image
+
+    with Image.open(files[0]) as im:
+        rgb = np.asarray(im.convert("RGB"), dtype=np.int16)
+    assert rgb.shape == (480, 800, 3)
+    assert ink_share(files[0]) > 0.01                      # the viewer's panels and plots are drawn
+    band = rgb[shots.TAB_BAND[0]:shots.TAB_BAND[1]]
+    highlight = np.nonzero((band[..., 2] > 180) & (band[..., 0] < 90))[1]   # the selected tab's blue
+    # The tab bar's titles as ink (the highlight joins the selected title to its neighbour): the
+    # highlight has left the first tab, where the viewer opens, for the last.
+    segs = shots.find_tab_titles(shots.ink_rows(_png(band)))
+    assert len(highlight) > 200 and len(segs) >= 2, (len(highlight), segs)
+    assert segs[0].x1 < highlight.min() and highlight.max() <= segs[-1].x1 + 15, (highlight.min(), segs)
+
+
+def _png(rgb: np.ndarray) -> bytes:
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(rgb.astype(np.uint8)).save(buf, format="PNG")
+    return buf.getvalue()

@@ -12,7 +12,8 @@ import sys
 import pytest
 
 from atls.cli import main
-from atls.config import ConfigError, load_experiment
+from atls.core.errors import ConfigError
+from atls.experiment.config import load_experiment
 from atls import sweep as sw
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -169,8 +170,8 @@ def test_same_table_on_a_local_ray_instance(one_worker, tmp_path):
 
 def test_sweep_run_equals_the_plain_run(one_worker):
     """Seed 1 at the template's amplitude, atls, no mismatch: the config's own filter_noise run."""
-    from atls.prepare import prepare
-    from atls.run import run
+    from atls.experiment.prepare import prepare
+    from atls.experiment.run import run
 
     s, one = one_worker
     row = next(r for r in one.rows if r["scaler"] == "atls" and r["seed"] == 1 and r["noise_scale"] == 1.0
@@ -297,27 +298,27 @@ def test_failed_runs_are_recorded_and_the_sweep_goes_on(tmp_path, nan_scaler):
 def test_an_exception_in_a_run_is_a_failed_row(tmp_path, monkeypatch):
     s = sw.load_sweep(config(tmp_path, "[sweep]\nseeds = 1\n", name="boom"))
     job = sw.Job.of(s)
-    import atls.run
+    import atls.experiment.run
 
-    atls_run_real = atls.run.run
+    atls_run_real = atls.experiment.run.run
 
     def boom(*a, **k):
         raise RuntimeError("solver exploded")
 
-    monkeypatch.setattr(atls.run, "run", boom)
+    monkeypatch.setattr(atls.experiment.run, "run", boom)
     row = sw.execute(job, s.points[0])
     assert row["status"] == "failed" and row["error"].startswith("RuntimeError: solver exploded")
 
     def nan_run(prepared, spec):
         import dataclasses
 
-        from atls.run import RunResult
+        from atls.experiment.run import RunResult
 
         real = atls_run_real(prepared, spec)
         metrics = dataclasses.replace(real.metrics, e_max=math.nan, e_max_measured=math.nan, finite=False)
         return RunResult(spec, real.log, metrics, 1.0, 1.0)
 
-    monkeypatch.setattr(atls.run, "run", nan_run)
+    monkeypatch.setattr(atls.experiment.run, "run", nan_run)
     row = sw.execute(job, s.points[0])
     assert row["status"] == "failed" and "non-finite e_max" in row["error"]
 
@@ -337,17 +338,17 @@ def test_table_reads_with_pandas(one_worker):
 def test_warnings_of_a_run_go_into_its_row(tmp_path, monkeypatch):
     import warnings
 
-    import atls.run
+    import atls.experiment.run
 
     s = sw.load_sweep(config(tmp_path, "[sweep]\nseeds = 1\n", name="warn"))
     job = sw.Job.of(s)
-    real = atls.run.run
+    real = atls.experiment.run.run
 
     def noisy(*a, **k):
         warnings.warn("divide by zero, say", RuntimeWarning, stacklevel=2)
         return real(*a, **k)
 
-    monkeypatch.setattr(atls.run, "run", noisy)
+    monkeypatch.setattr(atls.experiment.run, "run", noisy)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # nothing escapes to the terminal
         row = sw.execute(job, s.points[0])

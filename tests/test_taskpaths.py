@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 
-from atls.paths import JointSpline
-from atls.robots import load_robot
-from atls.taskpaths import IKError, TaskEllipse, TaskLine
+from atls.core.paths import JointSpline
+from atls.sim.robots import load_robot
+from atls.sim.taskpaths import IKError, TaskEllipse, TaskLine
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from atls.timelaws import PiecewisePolynomial, Trapezoidal, paper_timelaw
+from atls.core.timelaws import PiecewisePolynomial, Trapezoidal, paper_timelaw
 
 PI = math.pi
 

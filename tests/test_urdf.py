@@ -1,4 +1,4 @@
-"""URDF robots (atls.urdf, atls.urdf_robot, atls.robot_data) and the model checks (atls.model_checks).
+"""URDF robots (atls.sim.urdf, atls.sim.urdf_robot, atls.sim.robot_data) and the model checks (atls.sim.model_checks).
 
 Every example-robot-data alias loads from its URDF, MuJoCo and Pinocchio agree
 on it, and a short joint-spline experiment runs with and without the filter;
@@ -22,20 +22,21 @@ import pytest
 import rerun as rr
 from rerun.chunk import RrdReader
 
-from atls import robot_data, urdf
-from atls.config import ConfigError, load_experiment, parse_experiment
-from atls.errors import ModelError
-from atls.model_checks import (
+from atls.sim import robot_data, urdf
+from atls.core.errors import ConfigError
+from atls.experiment.config import load_experiment, parse_experiment
+from atls.core.errors import ModelError
+from atls.sim.model_checks import (
     ActuatorError,
     ModelMismatchError,
     check_consistency,
     check_torque_motors,
 )
-from atls.prepare import model_path, prepare
-from atls.provenance import config_hash
-from atls.robot_view import body_entities, log_robot_geometry, visual_model
-from atls.robots import load_robot
-from atls.run import run
+from atls.experiment.prepare import model_path, prepare
+from atls.experiment.provenance import config_hash
+from atls.outputs.robot_view import body_entities, log_robot_geometry, visual_model
+from atls.sim.robots import load_robot
+from atls.experiment.run import run
 
 DATA = Path(__file__).parent / "data"
 ALIASES = sorted(robot_data.ALIASES)

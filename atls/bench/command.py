@@ -1,18 +1,20 @@
-"""``atls bench [SUITE]``: the command line of a benchmark suite (a thin layer over :func:`atls.api.bench`)."""
+"""``atls bench [SUITE]``: the command line of a benchmark suite (:func:`atls.bench.runner.run_bench`; :func:`atls.api.bench` is the same from Python)."""
 
 from __future__ import annotations
 
 import argparse
 
-from atls.errors import EXIT_EXISTS, EXIT_INTERRUPTED, EXIT_OK, EXIT_RUNS_FAILED
+from atls.bench.runner import format_ranking, run_bench
+from atls.bench.suite import DEFAULT_SUITE, load_suite
+from atls.core.errors import EXIT_EXISTS, EXIT_INTERRUPTED, EXIT_OK, EXIT_RUNS_FAILED
+from atls.experiment.compare import parse_scalers
+from atls.outputs.atomic import out_root
+from atls.sweep.command import backend_options, table_options
 
 __all__ = ["configure_parser", "command"]
 
 
 def configure_parser(p: argparse.ArgumentParser) -> None:
-    from atls.bench.suite import DEFAULT_SUITE
-    from atls.sweep.command import backend_options, table_options
-
     p.description = (
         "Run a benchmark suite: every experiment x scaler (x noise seeds) through the sweep machinery, then "
         "write DIR/<suite>/: runs.parquet (every run, resumable), leaderboard.json and leaderboard.parquet "
@@ -35,19 +37,18 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
 
 
 def command(args: argparse.Namespace) -> int:
-    from atls.api import bench
-    from atls.bench.runner import BenchInterrupted, format_ranking
-    from atls.compare import parse_scalers
-    from atls.outputs import out_root
-
     out = out_root("atls bench", args.out)
     scalers = None if args.scalers is None else parse_scalers(args.scalers, "atls bench")
-    try:  # SIGTERM arrives as KeyboardInterrupt (atls.cli): the table keeps what is done
-        lb = bench(args.suite, scalers=scalers, out=out, workers=args.workers, backend=args.backend,
-                   address=args.address, force=args.force, resume=args.resume, progress=not args.no_progress,
-                   recording=not args.no_recording, verbose=True)
-    except BenchInterrupted:
+    suite = load_suite(args.suite)
+    if scalers is not None:
+        suite = suite.with_scalers(scalers)
+    # SIGTERM arrives as KeyboardInterrupt (atls.cli): run_bench keeps in the table what is done
+    result = run_bench(suite, out, workers=args.workers, backend=args.backend, address=args.address,
+                       force=args.force, resume=args.resume, progress=not args.no_progress,
+                       recording=not args.no_recording)
+    if result.interrupted:
         return EXIT_INTERRUPTED
+    lb = result.leaderboard
     print(format_ranking(lb))
     h = lb.header
     print(f"{h['new_runs']} runs in {h['grid_wall_s']:.1f} s, then the report ({lb.failed_runs} of {h['runs']} runs "

@@ -2,7 +2,7 @@
 
 * :func:`small_multiples`: one row per scaler, three panels: (a) x(t) against r(t),
   (b) xdot against its bound xdot^+(x) (recomputed from the path and the
-  joint-velocity limits at each logged x, as :func:`atls.compare.velocity_bound_left`
+  joint-velocity limits at each logged x, as :func:`atls.experiment.compare.velocity_bound_left`
   does, so it exists for scalers that log no bounds), (c) the torque command (8) of
   every joint over its bound (6) (so that the bounds are +-1 for every joint);
   where a bound counts as crossed (:mod:`atls.bench.rules`) the samples are marked red.
@@ -23,7 +23,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from atls.bench import rules
-from atls.bounds import velocity_bound_along
+from atls.core.bounds import velocity_bound_along
+from atls.experiment.units import units_of
 
 __all__ = ["small_multiples", "scatter", "scaler_color", "DPI"]
 
@@ -84,8 +85,6 @@ def _row(axes, result, prepared, color: str, t_max: float) -> None:
 def small_multiples(results: Sequence, names: Sequence[str], colors: Sequence[str], prepared,
                     verdicts: Sequence[str]) -> bytes:
     """One row per run of ``results`` (labelled ``names`` and ``verdicts``), three panels each."""
-    from atls.units import units_of
-
     u = units_of(prepared.robot, prepared.path)
     n = len(results)
     fig = Figure(figsize=(11.0, 0.9 + 1.45 * n))

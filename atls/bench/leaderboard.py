@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any, Sequence
 
 from atls.bench import rules
 from atls.bench.failures import explain
+from atls.experiment.summary import json_safe
 from atls.sweep.worker import JOB_KEY
 
 if TYPE_CHECKING:
@@ -168,7 +169,7 @@ class Leaderboard:
 
     def frame(self) -> "pd.DataFrame":
         """The entries as a pandas DataFrame, one row per (experiment, scaler), by experiment and rank."""
-        import pandas as pd
+        import pandas as pd  # deferred: pandas is heavy to import and only some calls need it
 
         return pd.DataFrame(self.rows())
 
@@ -179,7 +180,7 @@ class Leaderboard:
 
     def ranking_frame(self) -> "pd.DataFrame":
         """The suite's ranking as a pandas DataFrame (rank, scaler, mean rank, clean, rank per experiment)."""
-        import pandas as pd
+        import pandas as pd  # deferred: pandas is heavy to import and only some calls need it
 
         return pd.DataFrame([{"rank": r["rank"], "scaler": r["scaler"], "mean_rank": r["mean_rank"],
                               "clean": r["clean"], **{f"rank_{x}": v for x, v in r["ranks"].items()}}
@@ -187,8 +188,6 @@ class Leaderboard:
 
     def as_json(self) -> dict[str, Any]:
         """The document ``leaderboard.json``."""
-        from atls.summary import json_safe
-
         return json_safe({
             **self.header, "suite": self.suite, "description": self.description, "scalers": self.scalers,
             "rule": rules.RULE, "path_lost": rules.PATH_LOST_RULE,

@@ -5,7 +5,7 @@ it; ``--resume`` runs only what is missing).  The report's files
 (:func:`output_names`: ``leaderboard.json``, ``leaderboard.parquet``,
 ``report.html``, one ``<experiment>.rrd`` each, and ``summary.json``, the marker of a
 finished report, last) are written into a staging folder and published together
-(:func:`atls.outputs.staged`): a folder holds a finished report exactly when it holds
+(:func:`atls.outputs.atomic.staged`): a folder holds a finished report exactly when it holds
 ``summary.json``.  A bench that starts again (``--resume`` or ``--force``) first
 removes the earlier report, so that an interrupted one never leaves a report that
 does not match its table.
@@ -17,8 +17,8 @@ import contextlib
 from pathlib import Path
 from typing import Any
 
-from atls.errors import ConfigError, OutputExists, WriteError
-from atls.outputs import MARKER, atomic_path, write_json
+from atls.core.errors import ConfigError, OutputExists, WriteError
+from atls.outputs.atomic import MARKER, atomic_path, write_json
 from atls.sweep.table import TABLE_NAME, read_table, write_table
 from atls.sweep.worker import JOB_KEY
 
@@ -26,7 +26,7 @@ __all__ = ["output_names", "open_table", "write_report_files", "TABLE_NAME"]
 
 
 def output_names(suite) -> list[str]:
-    """The report's files (the table is not one of them), :data:`atls.outputs.MARKER` among them."""
+    """The report's files (the table is not one of them), :data:`atls.outputs.atomic.MARKER` among them."""
     return [MARKER, "leaderboard.json", "leaderboard.parquet", "report.html",
             *(f"{e.name}.rrd" for e in suite.experiments)]
 

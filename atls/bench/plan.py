@@ -10,7 +10,7 @@ For each experiment the grid is a ``[sweep]`` section in the language of
   one per seed; without a noisy run, the first run without model mismatch is the
   template and each scaler runs once, noise-free;
 * ``options.<scaler>``: the options of the experiment's own noise-free run of that
-  scaler without model mismatch, as :func:`atls.compare.compare_specs` takes them.
+  scaler without model mismatch, as :func:`atls.experiment.compare.compare_specs` takes them.
 
 Each point names its experiment (:data:`atls.sweep.worker.JOB_KEY`), its run id is the
 grid's prefixed with ``experiment=<name>|``, and the noise-free points ask for the
@@ -25,9 +25,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from atls.bench.suite import Suite
-from atls.compare import own_options
-from atls.config import Experiment
-from atls.noise import silent
+from atls.experiment.compare import own_options
+from atls.experiment.spec import Experiment
+from atls.sim.noise import silent
 from atls.sweep.grid import Sweep, parse_sweep
 from atls.sweep.worker import JOB_KEY, Job
 

@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from atls.experiment.compare import run_name
 from atls.sweep.table import TIMING_COLUMNS
 from atls.sweep.worker import execute_with_result
 
@@ -53,8 +54,6 @@ def row_mismatches(new: dict[str, Any], old: dict[str, Any]) -> list[str]:
 
 def replay_experiment(plan, name: str, table_rows: dict[str, dict]) -> Replay:
     """Run the noise-free points of experiment ``name`` again (see the module text)."""
-    from atls.compare import run_name
-
     job = plan.jobs[name]
     out = Replay()
     for p in plan.nominal(name):

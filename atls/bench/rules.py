@@ -6,7 +6,7 @@ Each (experiment, scaler) is judged on its **noise-free run** and falls in one t
 1. ``bound crossed``: the unsaturated torque command (8) went beyond its bound (6) by
    more than :data:`TORQUE_CROSS_TOL` of the bound, or ``xdot`` went above
    ``xdot^+(x)`` (15) by more than :data:`VELOCITY_LEAVE_TOL` of it
-   (:func:`atls.compare.velocity_bound_left`), while the path was held;
+   (:func:`atls.experiment.compare.velocity_bound_left`), while the path was held;
 2. ``path lost``: its e_max (true q) is above :data:`PATH_LOST_FRACTION` of the path's
    size in joint space (:func:`path_size`), or it never reached the end of the path
    within the experiment's duration;
@@ -27,8 +27,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from atls.compare import VELOCITY_LEAVE_TOL
-from atls.paths import points_along
+from atls.core.paths import points_along
+from atls.experiment.compare import VELOCITY_LEAVE_TOL
 
 __all__ = ["TORQUE_CROSS_TOL", "VELOCITY_LEAVE_TOL", "PATH_LOST_FRACTION", "TIERS", "RULE", "PATH_LOST_RULE",
            "path_size", "num", "judge", "rank_key", "competition_ranks", "rank_suite"]

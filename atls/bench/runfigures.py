@@ -3,7 +3,7 @@
 :func:`run_figures` is the ``figures`` function of the benchmark's sweep jobs
 (:class:`atls.sweep.worker.Job`): the worker calls it with the run, its timed scaler
 and the prepared experiment, and adds its columns to the run's row.  They are the
-figures of :class:`atls.compare.PeerFigures` (compute time per cycle, where and by
+figures of :class:`atls.experiment.compare.PeerFigures` (compute time per cycle, where and by
 how much ``xdot^+`` was left, the delay behind r) and where and by how much the torque
 command (8) went beyond its bound (6) relative to that bound (:func:`torque_crossing`).
 """
@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from atls.bench.rules import TORQUE_CROSS_TOL
+from atls.experiment.compare import peer_figures
 
 __all__ = ["run_figures", "torque_crossing", "TORQUE_COLUMNS"]
 
@@ -48,10 +49,8 @@ def torque_crossing(log, limits, joint_names, tol: float = TORQUE_CROSS_TOL) -> 
 
 
 def run_figures(result, timed, prepared) -> dict[str, Any]:
-    """The peer figures of ``result`` (:func:`atls.compare.peer_figures`; the ratio to TOPP-RA is the
+    """The peer figures of ``result`` (:func:`atls.experiment.compare.peer_figures`; the ratio to TOPP-RA is the
     leaderboard's, across runs) and its torque crossing (:func:`torque_crossing`)."""
-    from atls.compare import peer_figures
-
     figs = peer_figures(result, timed, prepared).as_dict()
     figs.pop("t_complete_over_toppra", None)
     figs.update(torque_crossing(result.log, prepared.robot.limits, prepared.robot.joint_names))

@@ -1,6 +1,6 @@
 """Running a suite: every experiment x scaler (x seeds) in one backend invocation, then the report.
 
-:func:`run_bench` checks every experiment (:func:`atls.prepare.prepare`) before any
+:func:`run_bench` checks every experiment (:func:`atls.experiment.prepare.prepare`) before any
 run, runs the missing points of the plan (:mod:`atls.bench.plan`) on one backend
 (:func:`atls.sweep.runner.run_points`: the table ``DIR/<suite>/runs.parquet`` as runs
 finish, the progress bar, failed runs as rows), then, into a staging folder published
@@ -26,7 +26,16 @@ from atls.bench.replay import Replay, replay_experiment
 from atls.bench.report import render_report
 from atls.bench.rules import path_size
 from atls.bench.suite import Suite
-from atls.errors import UsageError
+from atls.core.errors import UsageError
+from atls.core.filter import IMPLEMENTATION
+from atls.experiment.prepare import prepare
+from atls.experiment.provenance import versions
+from atls.experiment.summary import json_safe
+from atls.experiment.tables import render
+from atls.experiment.units import units_of
+from atls.outputs.atomic import claimed, staged
+from atls.outputs.recording import record_experiment
+from atls.sweep import worker
 from atls.sweep.backend import make_backend
 from atls.sweep.runner import check_args, run_points
 
@@ -67,8 +76,6 @@ def _load() -> tuple[float, float, float] | None:
 
 
 def _info(plan: Plan, prepared, name: str, rerun: Replay, recording: bool) -> ExperimentInfo:
-    from atls.units import units_of
-
     sweep = plan.sweeps[name]
     e = sweep.experiment
     u = units_of(prepared.robot, prepared.path)
@@ -105,10 +112,6 @@ def _figures(lb: Leaderboard, reruns: dict[str, Replay], prepared: dict) -> dict
 def _publish(plan: Plan, prepared: dict, by_id: dict, out_dir: Path, meta: dict[str, Any], recording: bool,
              stream) -> Leaderboard:
     """Re-runs, leaderboard, figures, report, recordings: all into a staging folder, published together."""
-    from atls.outputs import staged
-    from atls.recording import record_experiment
-    from atls.summary import json_safe
-
     suite = plan.suite
     with staged(out_dir, output_names(suite), True) as stage:
         reruns = {}
@@ -133,9 +136,6 @@ def _publish(plan: Plan, prepared: dict, by_id: dict, out_dir: Path, meta: dict[
 
 
 def _meta(suite: Suite, backend: str, runs: int, new: int, wall: float, load) -> dict[str, Any]:
-    from atls.filter import IMPLEMENTATION
-    from atls.provenance import versions
-
     return {"created": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
             "suite_file": str(suite.source), "versions": versions(), "filter_core": IMPLEMENTATION,
             "backend": backend, "runs": runs, "new_runs": new, "grid_wall_s": wall, "load": load,
@@ -146,10 +146,8 @@ def _meta(suite: Suite, backend: str, runs: int, new: int, wall: float, load) ->
 
 def run_bench(suite: Suite, out_root: Path | str = "runs", **options: Any) -> BenchResult:
     """Run ``suite`` (see the module text; ``options`` are :func:`_run_claimed`'s) into
-    ``out_root/<suite>/``, held as this process's throughout (:func:`atls.outputs.claimed`: another atls
+    ``out_root/<suite>/``, held as this process's throughout (:func:`atls.outputs.atomic.claimed`: another atls
     process writing there is refused before any work)."""
-    from atls.outputs import claimed
-
     with claimed(Path(out_root) / suite.name):
         return _run_claimed(suite, out_root, **options)
 
@@ -158,8 +156,6 @@ def _run_claimed(suite: Suite, out_root: Path | str = "runs", *, workers: int | 
                  address: str | None = None, force: bool = False, resume: bool = False, progress: bool = True,
                  recording: bool = True, stream=None, err=None) -> BenchResult:
     """Run ``suite``; the report's files appear only when everything is done."""
-    from atls.prepare import prepare
-
     stream, err = stream or sys.stdout, err or sys.stderr
     check_args(backend, address, workers, command="atls bench")
     if force and resume:
@@ -192,16 +188,12 @@ def _run_claimed(suite: Suite, out_root: Path | str = "runs", *, workers: int | 
               file=err)
         result.interrupted = True
     finally:
-        from atls.sweep import worker
-
         worker.forget_prepared()  # the re-runs' robots and scalers: not kept after the bench
     return result
 
 
 def format_ranking(lb: Leaderboard) -> str:
     """The suite's ranking as the command prints it: one line per scaler, its rank per experiment."""
-    from atls.tables import render
-
     names = [x.name for x in lb.experiments]
     tier = {(e["experiment"], e["scaler"]): e["tier"] for e in lb.entries}
     mark = {0: "", 1: " ^", 2: " x", 3: " !"}

@@ -17,7 +17,7 @@ seeds are those of every experiment's noisy runs (an experiment without noise ru
 each scaler once; a suite none of whose experiments has a noisy run is warned that
 its ``seeds`` go unused).  ``overrides`` are applied to every experiment as
 :func:`atls.api.override` applies them.  Every problem is a
-:class:`~atls.errors.ConfigError` naming the suite file and the key.
+:class:`~atls.core.errors.ConfigError` naming the suite file and the key.
 """
 
 from __future__ import annotations
@@ -29,10 +29,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from atls import data
-from atls.config import ConfigWarning, Experiment, check_name, load_experiment, read_toml
-from atls.errors import ConfigError
-from atls.noise import silent
+from atls import scalers
+from atls.core.errors import ConfigError
+from atls.experiment import builtins
+from atls.experiment.config import check_name, load_experiment, read_toml
+from atls.experiment.override import override
+from atls.experiment.spec import ConfigWarning, Experiment
+from atls.sim.noise import silent
 
 __all__ = ["Suite", "load_suite", "parse_suite", "is_suite_file", "DEFAULT_SUITE", "SUITE_KEYS"]
 
@@ -60,8 +63,6 @@ class Suite:
 
     def override(self, changes: Mapping[str, Any]) -> "Suite":
         """The same suite with ``changes`` (dotted keys) set in every experiment."""
-        from atls.api import override
-
         return dataclasses.replace(self, experiments=tuple(override(e, changes) for e in self.experiments),
                                    overrides={**self.overrides, **changes})
 
@@ -75,8 +76,6 @@ def is_suite_file(path: str | Path) -> bool:
 
 
 def _scalers(file: Path, key: str, v: Any) -> tuple[str, ...]:
-    from atls import scalers
-
     if isinstance(v, str):
         v = [v]
     if not isinstance(v, list) or not v or not all(isinstance(s, str) and s for s in v):
@@ -110,10 +109,10 @@ def _experiment_file(file: Path, key: str, ref: Any) -> Path | str:
     beside = Path(file).parent / ref
     if beside.is_file():
         return beside
-    if Path(ref).is_file() or data.experiment_file(ref) is not None:
+    if Path(ref).is_file() or builtins.experiment_file(ref) is not None:
         return Path(ref) if Path(ref).is_file() else ref
     raise ConfigError(file, key, f"{ref!r} is neither a config file (looked beside the suite and in the working "
-                      "folder) nor a built-in experiment (" + ", ".join(data.experiment_names()) + ")")
+                      "folder) nor a built-in experiment (" + ", ".join(builtins.experiment_names()) + ")")
 
 
 def _culprit(key: str, overrides: Mapping[str, Any]) -> str | None:
@@ -131,8 +130,6 @@ def _culprit(key: str, overrides: Mapping[str, Any]) -> str | None:
 def _overridden(file: Path, key: str, e: Experiment, overrides: Mapping[str, Any]) -> Experiment:
     """``e`` (the experiment of ``key``) with the suite's ``overrides``: an error they cause names the
     suite file and the override (``suite.overrides.experiment.duration``), then the experiment."""
-    from atls.api import override
-
     try:
         return override(e, overrides)
     except ConfigError as exc:
@@ -152,7 +149,7 @@ def _experiments(file: Path, v: Any, overrides: Mapping[str, Any]) -> tuple[Expe
     for i, ref in enumerate(v):
         key = f"suite.experiments[{i}]"
         path = _experiment_file(file, key, ref)
-        resolved = path if isinstance(path, Path) else data.experiment_file(path)
+        resolved = path if isinstance(path, Path) else builtins.experiment_file(path)
         if resolved is not None and is_suite_file(resolved):
             raise ConfigError(file, key, f"{ref!r} is a suite, not an experiment")
         e = load_experiment(path)
@@ -201,7 +198,7 @@ def parse_suite(file: Path | str, doc: Mapping[str, Any]) -> Suite:
 
 
 def _warn_unused_seeds(file: Path, name: str, experiments: Sequence[Experiment]) -> None:
-    """A :class:`~atls.config.ConfigWarning` when no experiment has a noisy run: the seeds are those
+    """A :class:`~atls.experiment.config.ConfigWarning` when no experiment has a noisy run: the seeds are those
     of the noisy runs, so none is used and each scaler runs once per experiment."""
     if any(not silent(r.noise) for e in experiments for r in e.runs):
         return
@@ -213,10 +210,10 @@ def _suite_file(ref: str | Path) -> Path:
     p = Path(ref)
     if p.is_file():
         return p
-    builtin = data.experiment_file(str(ref))
+    builtin = builtins.experiment_file(str(ref))
     if builtin is not None and is_suite_file(builtin):
         return builtin
-    suites = [n for n in data.experiment_names() if is_suite_file(data.experiment_file(n))]
+    suites = [n for n in builtins.experiment_names() if is_suite_file(builtins.experiment_file(n))]
     raise ConfigError(p, "", "no such suite file, nor a built-in suite (built-in: " + ", ".join(suites) + ")")
 
 

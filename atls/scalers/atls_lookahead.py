@@ -4,7 +4,7 @@ The ATLS filter is greedy: it rides ``xdot^+(x)`` as it finds it, and where the
 bound falls along the path faster than the torques can slow the path down it
 leaves the bound and loses the path (Sec. III's closing remark asks for "an
 appropriate reduction of xdot_max").  ``v_c`` is that reduction: the path's
-controllable velocity (:mod:`atls.lookahead`), computed once when the scaler
+controllable velocity (:mod:`atls.core.lookahead`), computed once when the scaler
 is built, from the KBE's own model and limits.  Everything else is the
 ``atls`` scaler: the KBE (with its own ``torque_margin``, default 0), the
 filter, the reference.  Where r asks for no more than ``v_c`` the filter
@@ -17,7 +17,7 @@ Options
 ``lookahead_margin``
     The fraction of the KBE's torque range that the look-ahead leaves unused,
     for the feedback terms and noise (default
-    :data:`atls.lookahead.DEFAULT_MARGIN`): ``v_c`` is computed with the
+    :data:`atls.core.lookahead.DEFAULT_MARGIN`): ``v_c`` is computed with the
     range shrunk by ``1 - (1 - torque_margin) (1 - lookahead_margin)``, so the
     braking it plans is always that fraction short of what the KBE allows the
     filter at the nominal state.  With 0 the planned braking takes the whole
@@ -25,7 +25,7 @@ Options
     the filter fall behind ``v_c`` (tests/test_lookahead.py shows it on the
     paper's noise case and on the 'too fast' cases).
 ``lookahead_grid``
-    Segments of the look-ahead's grid (default :data:`atls.lookahead.DEFAULT_GRID`).
+    Segments of the look-ahead's grid (default :data:`atls.core.lookahead.DEFAULT_GRID`).
 ``stop_at_end``
     ``false`` (default): the end is left free (``v_c(x_end) = xdot^+(x_end)``)
     and the filter brakes on r's own end as ``atls`` does, so that the
@@ -57,10 +57,10 @@ from typing import Any
 
 import numpy as np
 
-from atls.filter import Bounds
-from atls.lookahead import DEFAULT_GRID, DEFAULT_MARGIN, controllable_velocity
+from atls.core.filter import Bounds
+from atls.core.lookahead import DEFAULT_GRID, DEFAULT_MARGIN, controllable_velocity
 from atls.scalers import COMPENSATED, TORQUE_MARGIN, Option, PathSample, ScalerContext, register
-from atls.scalers.atls_filter import ATLSScaler
+from atls.scalers.atls import ATLSScaler
 
 _BISECTIONS = 40
 """Bisection steps of the look-ahead bound: ``2^-40`` of the bound, far below rounding of x."""

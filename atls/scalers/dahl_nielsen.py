@@ -19,7 +19,7 @@ than ``U^-`` would be needed), the torque bound wins and the velocity bound is
 left; where ``U^+ < 0`` would reverse the path, the path stops instead
 (``xdot_{k+1} = 0``).  An empty range ``U^+ < U^-`` gets the ATLS filter's midpoint;
 the bounds are conditioned and the state advanced as the ATLS filter does
-(:mod:`atls.pathfilter`).
+(:mod:`atls.core.pathfilter`).
 
 Nothing here knows the clock: after a saturation the motion returns to the
 velocity planned *for the current position*, so time lost is never made up
@@ -34,10 +34,10 @@ from typing import Any
 
 import numpy as np
 
-from atls.bounds import KBE
-from atls.pathfilter import BoundConditioner, PathState, StateReadout, midpoint_input
+from atls.core.bounds import KBE
+from atls.core.pathfilter import BoundConditioner, PathState, StateReadout, midpoint_input
+from atls.core.timelaws import TimeLawInverse
 from atls.scalers import TORQUE_MARGIN, PathSample, ScalerContext, register
-from atls.timelaws import TimeLawInverse
 
 __all__ = ["DahlNielsenScaler"]
 

@@ -9,7 +9,7 @@ The published text of [16] is not available here.  What the paper says of it
 the same family, minimum-time and dead-beat, able to handle only *symmetric*
 acceleration bounds.  The law implemented is therefore the symmetric
 specialisation of the sliding-mode law (18)-(30), written out in its own
-(simpler) form rather than by calling :func:`atls.filter.control_law` with
+(simpler) form rather than by calling :func:`atls.core.filter.control_law` with
 ``U^- = -U^+``:
 
 * ``z = (y/T + ydot/2) / (T U)``, ``zdot = ydot / (T U)``  (the normalised error,
@@ -30,12 +30,12 @@ largest symmetric sub-range.  The velocity range is kept as the KBE gives it,
 ``[0, xdot^+]`` (the velocity bounds of the filter already enter relative to
 ``rdot``, so they need not be symmetric).
 
-Everything but the law is the ATLS filter's own, from :mod:`atls.pathfilter`:
+Everything but the law is the ATLS filter's own, from :mod:`atls.core.pathfilter`:
 the bound conditioning (NaN keeps the previous value, and so on), the reference
 hold, the midpoint for an empty range (``U^+ < U^-``), the velocity guard and
 the double-word state update (17).  A range that excludes zero (``U^+ <= 0`` or
 ``U^- >= 0``) has no symmetric sub-range: ``U`` is then
-:func:`atls.pathfilter.zero_margin` and the output is clipped back into
+:func:`atls.core.pathfilter.zero_margin` and the output is clipped back into
 ``[U^-, U^+]``, which is the ATLS filter's own treatment of that case.
 """
 
@@ -44,20 +44,18 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from atls.filter import FAR, Bounds, Sample
-from atls.pathfilter import (
-    BoundConditioner, CompensatedState, PathState, ReferenceHold, StateReadout, clip, far_input, keep_velocity,
-    midpoint_input, zero_margin,
-)
-from atls.scalers.atls_filter import ATLSScaler
+from atls.core.filter import FAR, Bounds, Sample
+from atls.core.pathfilter import (BoundConditioner, CompensatedState, PathState, ReferenceHold, StateReadout, clip,
+                                  far_input, keep_velocity, midpoint_input, zero_margin)
 from atls.scalers import COMPENSATED, TORQUE_MARGIN, ScalerContext, register
+from atls.scalers.atls import ATLSScaler
 
 __all__ = ["SymmetricScaler", "SymmetricFilter", "symmetric_law", "Step"]
 
 _INF = math.inf
 
 Step = Sample
-"""One sample of the symmetric filter: the ATLS filter's :class:`atls.filter.Sample`."""
+"""One sample of the symmetric filter: the ATLS filter's :class:`atls.core.filter.Sample`."""
 
 
 def symmetric_law(y: float, ydot: float, rdot: float, U: float, v_min: float, v_max: float, T: float) -> float:
@@ -99,7 +97,7 @@ def symmetric_law(y: float, ydot: float, rdot: float, U: float, v_min: float, v_
 class SymmetricFilter(StateReadout):
     """The symmetric filter as a tracker of ``(r, rdot)``: state ``(x, xdot)``, one ``step`` per sample.
 
-    Only the law and the range it is given differ from :class:`atls.filter.PyCore`
+    Only the law and the range it is given differ from :class:`atls.core.filter.PyCore`
     (``compensated`` as there).
     """
 

@@ -11,19 +11,16 @@ workers when the consumer stops iterating or an interrupt arrives.
 
 from __future__ import annotations
 
-import contextlib
-import os
 import warnings
 from typing import Iterator, Protocol
 
-from atls.errors import AtlsWarning, UsageError
-
+from atls.core.errors import AtlsWarning, UsageError
+from atls.sweep.local import InProcessBackend, LocalBackend, main_module_problem
+from atls.sweep.raycluster import RayBackend
+from atls.sweep.threads import THREAD_VARS, default_workers, single_threaded_env
 from atls.sweep.worker import Jobs
 
 __all__ = ["Backend", "make_backend", "default_workers", "single_threaded_env", "THREAD_VARS"]
-
-THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
-
 
 class Backend(Protocol):
     name: str
@@ -37,29 +34,6 @@ class Backend(Protocol):
         ...
 
 
-def default_workers() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
-
-
-@contextlib.contextmanager
-def single_threaded_env() -> Iterator[None]:
-    """Workers started inside inherit one BLAS/OpenMP thread each (no oversubscription)."""
-    old = {k: os.environ.get(k) for k in THREAD_VARS}
-    for k in THREAD_VARS:
-        os.environ[k] = "1"
-    try:
-        yield
-    finally:
-        for k, v in old.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
-
 def make_backend(name: str, workers: int | None, address: str | None, command: str = "atls.api.sweep") -> Backend:
     """``local`` (a process pool of ``workers``, default all cores) or ``ray`` (Ray tasks on a
     local instance or the cluster at ``address``).
@@ -71,8 +45,6 @@ def make_backend(name: str, workers: int | None, address: str | None, command: s
     ``if __name__ == "__main__":`` only where ``workers`` is 1; otherwise that is a UsageError of
     ``command`` (a script calls the Python API) naming ``workers``, raised before any run."""
     if name == "local":
-        from atls.sweep.local import InProcessBackend, LocalBackend, main_module_problem
-
         problem = main_module_problem()
         if problem is None:
             return LocalBackend(workers or default_workers())
@@ -84,6 +56,4 @@ def make_backend(name: str, workers: int | None, address: str | None, command: s
             warnings.warn(f"{problem.text}: the {workers} workers asked for cannot start; the runs go one at a "
                           "time in this process", AtlsWarning, stacklevel=3)
         return InProcessBackend("workers=1" if problem.unguarded else "a main module without a file")
-    from atls.sweep.raycluster import RayBackend
-
     return RayBackend(workers, address)

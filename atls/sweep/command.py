@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import argparse
 
-from atls.errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_RUNS_FAILED, UsageError
+from atls.core.errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_RUNS_FAILED, UsageError
+from atls.outputs.atomic import out_root
+from atls.sweep.grid import load_sweep
+from atls.sweep.runner import run_sweep
 
 __all__ = ["configure_parser", "backend_options", "table_options", "command"]
 
@@ -52,10 +55,6 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
 
 def command(args: argparse.Namespace) -> int:
     # the sweep machinery (pyarrow, the backends) loads when a sweep runs, not with the parser
-    from atls.outputs import out_root
-    from atls.sweep.grid import load_sweep
-    from atls.sweep.runner import run_sweep
-
     out = out_root("atls sweep", args.out)
     sweep = load_sweep(args.config)
     if args.seeds is not None:

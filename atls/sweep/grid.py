@@ -37,9 +37,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from atls.config import ConfigError, Experiment, RunSpec, load_experiment, noise_spec, scaler_and_options
-from atls.noise import NoiseSpec, silent
-from atls.provenance import config_hash
+from atls.core.errors import ConfigError
+from atls.experiment.config import load_experiment, noise_spec, scaler_and_options
+from atls.experiment.provenance import config_hash
+from atls.experiment.spec import Experiment, RunSpec
+from atls.sim.noise import NoiseSpec, silent
 from atls.sweep.parameters import BY_NAME, GRID_ORDER, PARAMETERS
 
 __all__ = ["Sweep", "parse_sweep", "load_sweep", "run_id", "KEYS", "MAX_RUNS"]

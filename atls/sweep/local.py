@@ -17,7 +17,9 @@ main module that the spawned workers cannot import (see :func:`main_module_probl
 from __future__ import annotations
 
 import ast
+import atexit
 import contextlib
+import gc
 import multiprocessing as mp
 import os
 import signal
@@ -26,9 +28,11 @@ import threading
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
+from multiprocessing.connection import wait as wait_for
 from typing import Any, Generator, Iterator
 
-from atls.sweep.backend import single_threaded_env
+from atls.sweep import worker
+from atls.sweep.threads import single_threaded_env
 from atls.sweep.worker import Job, Jobs, as_jobs, execute_point, failed_point
 
 __all__ = ["LocalBackend", "InProcessBackend", "MainProblem", "main_module_problem"]
@@ -105,9 +109,6 @@ def main_module_problem() -> MainProblem | None:
 
 def _exit_with_parent() -> None:
     """A worker whose parent is gone (killed) exits, instead of waiting for work forever."""
-    import os
-    from multiprocessing.connection import wait as wait_for
-
     parent = mp.parent_process()
     if parent is None:
         return
@@ -122,9 +123,6 @@ def _exit_with_parent() -> None:
 def _forget_prepared() -> None:
     """At the worker's exit: drop what it prepared before the interpreter shuts down, so that
     extension objects (Ruckig's) are freed in order instead of reported as leaked."""
-    import gc
-
-    from atls.sweep import worker
 
     worker.forget_prepared()
     gc.collect()
@@ -132,13 +130,11 @@ def _forget_prepared() -> None:
 
 def _init(jobs: dict[str, Job]) -> None:
     global _WORKER_JOBS
-    import atexit
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the pool
     _exit_with_parent()
     atexit.register(_forget_prepared)
     _WORKER_JOBS = jobs
-    import atls.run  # noqa: F401  (imports before the first run, not during it)
+    import atls.experiment.run  # noqa: F401  (imports before the first run, not during it)
 
 
 def _execute(p: dict[str, Any]) -> dict[str, Any]:
@@ -222,8 +218,6 @@ class InProcessBackend:
         return f"this process, one run at a time ({self.why})"
 
     def rows(self, jobs: Jobs, points: list[dict]) -> Iterator[dict]:
-        from atls.sweep import worker
-
         try:
             for p in points:
                 yield execute_point(jobs, p)

@@ -13,9 +13,9 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Callable
 
-from atls.config import SCALE_RANGE
-from atls.noise import NoiseSpec
-from atls.robots import Limits
+from atls.core.dynamics import Limits
+from atls.experiment.spec import SCALE_RANGE
+from atls.sim.noise import NoiseSpec
 
 __all__ = ["Parameter", "Variant", "PARAMETERS", "BY_NAME", "GRID_ORDER"]
 
@@ -44,7 +44,7 @@ def _noise(v: Variant, x: float) -> None:
 
 def _limits(lo: str, hi: str) -> Callable[[Variant, float], None]:
     def apply(v: Variant, x: float) -> None:
-        if x != 1.0:  # the motors' ranges follow the scaled torque bounds (see atls.robots)
+        if x != 1.0:  # the motors' ranges follow the scaled torque bounds (see atls.sim.robots)
             v.limits = {**v.limits, hi: tuple(getattr(v.base_limits, hi) * x),
                         lo: tuple(getattr(v.base_limits, lo) * x)}
 

@@ -18,6 +18,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from atls.outputs.atomic import atomic_path
+
 __all__ = ["sweep_plots", "plot_files_in"]
 
 
@@ -57,9 +59,7 @@ COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e3
 
 
 def _save(fig, final: Path) -> Path:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-    from atls.outputs import atomic_path
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # deferred: matplotlib is heavy to import and only some calls need it
 
     FigureCanvasAgg(fig)
     with atomic_path(final) as tmp:
@@ -88,7 +88,7 @@ def _band_plot(ax, rows, scalers, k, metric, xscale: float, colors) -> bool:
 
 def _e_max_plot(out_dir: Path, sweep, rows: Sequence[dict], k: str, scalers: list[str], e_unit: str) -> Path | None:
     """e_max (true and measured q) against the swept parameter ``k``, per scaler."""
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # deferred: matplotlib is heavy to import and only some calls need it
     from matplotlib.ticker import NullLocator
 
     b = sweep.base_noise
@@ -160,7 +160,7 @@ def _boxes(ax, sub: Sequence[dict], scalers: list[str], per: str | None, levels:
 
 def _t_complete_plot(out_dir: Path, sweep, rows: Sequence[dict], scalers: list[str]) -> Path | None:
     """The completion time per scaler (per noise amplitude where it is swept)."""
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # deferred: matplotlib is heavy to import and only some calls need it
 
     per = "noise_scale" if "noise_scale" in sweep.varied else None
     sub = _at_reference(sweep, rows, [per] if per else [])

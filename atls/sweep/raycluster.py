@@ -1,7 +1,7 @@
 """The Ray backend: each run a Ray task, on a local Ray instance or the cluster at ``address``.
 
 Workers resolve scaler, path and time-law names as the driver does
-(:mod:`atls.registry`), and read built-in models and experiments from the
+(:mod:`atls.core.registry`), and read built-in models and experiments from the
 installed package, so the nodes need atls (and any plugin a config names)
 installed; nothing is shipped from the source tree.
 
@@ -18,8 +18,8 @@ import contextlib
 import logging
 from typing import Any, Iterator
 
-from atls.errors import UsageError
-from atls.sweep.backend import THREAD_VARS, default_workers, single_threaded_env
+from atls.core.errors import UsageError
+from atls.sweep.threads import THREAD_VARS, default_workers, single_threaded_env
 from atls.sweep.worker import Job, Jobs, as_jobs, execute_point, failed_point
 
 __all__ = ["RayBackend", "RAY_INSTALL", "import_ray", "ray_session"]

@@ -28,10 +28,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
 
-from atls import interrupts
-from atls.errors import ConfigError, OutputExists, UsageError, WriteError
-from atls.outputs import claimed, write_json
-from atls.summary import json_safe
+import numpy as np
+
+from atls.core.errors import ConfigError, GainWarning, OutputExists, UsageError, WriteError
+from atls.experiment import interrupts
+from atls.experiment.prepare import prepare
+from atls.experiment.provenance import provenance
+from atls.experiment.summary import json_safe
+from atls.experiment.units import units_of
+from atls.outputs.atomic import claimed, write_json
+from atls.sim.gains import MIN_DAMPING, check_gains
+from atls.sim.robots import InverseDynamics
 from atls.sweep.backend import Backend, make_backend
 from atls.sweep.grid import Sweep
 from atls.sweep.plots import plot_files_in, sweep_plots
@@ -58,7 +65,7 @@ class SweepResult:
 
     def frame(self):
         """This sweep's rows as a pandas DataFrame (the table's columns)."""
-        import pandas as pd
+        import pandas as pd  # deferred: pandas is heavy to import and only some calls need it
 
         return pd.DataFrame(self.rows)
 
@@ -127,7 +134,7 @@ def _open_table(sweep: Sweep, out_dir: Path, force: bool, resume: bool) -> tuple
 
 def progress_bar(total: int, enabled: bool, err, desc: str = "sweep"):
     """The tqdm bar of the runs of this invocation (done, failed, time left); it works in notebooks too."""
-    from tqdm.auto import tqdm
+    from tqdm.auto import tqdm  # deferred: tqdm is heavy to import and only some calls need it
 
     return tqdm(total=total, disable=not enabled or total == 0, file=err, unit="run", dynamic_ncols=True,
                 mininterval=0.5 if getattr(err, "isatty", lambda: False)() else 30.0, desc=desc)
@@ -260,15 +267,9 @@ def _retried(by_id: dict[str, dict], points: list[dict], grid: list[dict]) -> li
 
 
 def _warn_gains(jobs: Jobs, points: list[dict]) -> None:
-    """One :class:`~atls.errors.GainWarning` per variant of scaled gains (``kp_scale``, ``kv_scale``)
+    """One :class:`~atls.core.errors.GainWarning` per variant of scaled gains (``kp_scale``, ``kv_scale``)
     among ``points`` whose sampled loop (8) is unstable or badly damped, before any run (the base
     gains were checked, and warned of, when the experiment was prepared)."""
-    import numpy as np
-
-    from atls.errors import GainWarning
-    from atls.gains import MIN_DAMPING, check_gains
-    from atls.prepare import prepare
-    from atls.robots import InverseDynamics
 
     by_name = as_jobs(jobs) if jobs is not None else {}
     for name, job in by_name.items():
@@ -311,7 +312,7 @@ def run_points(backend: Backend, jobs: Jobs, points: list[dict], table: Path, by
     :class:`_TableWriter` at most :data:`WRITE_CAP_S` after a run finished (and at most every
     ``write_every_s``); it is always written at the end and when interrupted (Ctrl-C, SIGTERM),
     which returns with ``interrupted`` set instead of raising (also where the command's handler
-    recorded an interrupt whose exception Python swallowed, :mod:`atls.interrupts`: then the caller
+    recorded an interrupt whose exception Python swallowed, :mod:`atls.experiment.interrupts`: then the caller
     publishes no statistics or report either)."""
     err = err or sys.stderr
     check_resumable(table, by_id.values(), jobs)
@@ -356,10 +357,6 @@ def run_sweep(sweep: Sweep, out_root: Path | str = "runs", *, workers: int | Non
               write_every_s: float = 0.0) -> SweepResult:
     """Run the missing points of ``sweep``, write the table as runs finish (:func:`run_points`); then
     statistics and plots."""
-    from atls.prepare import prepare
-    from atls.provenance import provenance
-    from atls.units import units_of
-
     stream, err = stream or sys.stdout, err or sys.stderr
     check_args(backend, address, workers, limit)
     out_dir = output_dir(sweep, Path(out_root))

@@ -21,8 +21,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from atls.experiment.tables import fmt, render
 from atls.sweep.parameters import BY_NAME
-from atls.tables import fmt, render
 
 __all__ = ["METRICS", "compute_stats", "format_stats"]
 

@@ -19,7 +19,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from atls.outputs import atomic_path
+from atls.outputs.atomic import atomic_path
 
 __all__ = ["TABLE_NAME", "TIMING_COLUMNS", "STRING_COLUMNS", "TABLE_FORMAT", "write_table", "read_table",
            "read_metadata"]

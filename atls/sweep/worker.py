@@ -11,7 +11,7 @@ backends then take a mapping of jobs, and each point names its job under
 :data:`JOB_KEY` (``"experiment"``), which becomes a column of its row.  A point of a
 sweep of one experiment names none (:func:`job_of` takes the only job), so its
 row and run id are those of a plain sweep.  A point with ``_figures`` set is run with
-its scaler timed (:class:`atls.compare.TimedScaler`) and its row gets the columns of
+its scaler timed (:class:`atls.experiment.compare.TimedScaler`) and its row gets the columns of
 its job's ``figures`` function (``module:attribute``, called as
 ``figures(result, timed, prepared) -> dict``): what ``atls bench`` needs of a
 noise-free run beyond its metrics.
@@ -34,8 +34,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Union
 
-from atls.config import ConfigError, Experiment, RunSpec
-from atls.noise import NoiseSpec
+from atls import scalers
+from atls.core.errors import ConfigError
+from atls.core.registry import import_reference
+from atls.experiment import run as run_module
+from atls.experiment.compare import timed_run
+from atls.experiment.prepare import prepare
+from atls.experiment.run import run_warnings
+from atls.experiment.spec import Experiment, RunSpec
+from atls.experiment.summary import summary_row
+from atls.sim.noise import NoiseSpec
 from atls.sweep.parameters import GRID_ORDER, PARAMETERS, Variant
 
 __all__ = ["Job", "Jobs", "JOB_KEY", "as_jobs", "job_of", "execute", "execute_point", "execute_with_result",
@@ -95,8 +103,6 @@ def forget_prepared() -> None:
 
 
 def _prepared(job: Job, experiment: Experiment, key: tuple):
-    from atls.prepare import prepare
-
     full = (job.config_hash, *key)
     if full not in _PREPARED:
         _PREPARED[full] = prepare(experiment, build_scalers=False)
@@ -118,8 +124,6 @@ def settings(job: Job, p: dict[str, Any]) -> str:
     """What makes the result of point ``p`` beyond its grid point and the job's config hash, as a
     canonical JSON string: the template run, the scaler's effective options and the base noise of a
     noisy run (its seed is the point's)."""
-    from atls import scalers
-
     try:
         options: Any = scalers.effective(p["scaler"], _options(job, p["scaler"]))
     except Exception:  # a variant that cannot run: its row says so; its settings are the options given
@@ -141,8 +145,6 @@ def variant(job: Job, p: dict[str, Any]):
     if v.noise is not None:
         v.noise = NoiseSpec(v.noise.kind, v.noise.q_pp, v.noise.qdot_pp, int(p["seed"]), v.noise.nan_rate)
     options = _options(job, p["scaler"])
-    from atls import scalers
-
     spec = RunSpec(job.base.name, p["scaler"], scalers.effective(p["scaler"], options), v.noise,
                    v.mass_scale, v.friction_scale)
     ev = e.replace(limits=v.limits, kp=v.kp, kv=v.kv, runs=(spec,))
@@ -199,23 +201,15 @@ def failed_point(jobs: Jobs, p: dict[str, Any], error: str, retry: bool = False)
 
 def _run(job: Job, p: dict[str, Any], prepared, spec) -> tuple[Any, dict[str, Any]]:
     """The run of point ``p``, timed and with its job's figures when the point asks for them."""
-    from atls import run as run_module
-
     if not (job.figures and p.get("_figures")):
         return run_module.run(prepared, spec), {}
-    from atls.compare import timed_run
-    from atls.registry import import_reference
-
     result, timed = timed_run(prepared, spec)
     return result, import_reference(job.figures)(result, timed, prepared)
 
 
 def execute_with_result(job: Job, p: dict[str, Any]) -> tuple[dict[str, Any], Any]:
-    """Run one grid point; return its table row and its :class:`~atls.run.RunResult` (``None`` when
+    """Run one grid point; return its table row and its :class:`~atls.experiment.run.RunResult` (``None`` when
     it could not run).  Never raises (a failure is a row too)."""
-    from atls.run import run_warnings
-    from atls.summary import summary_row
-
     row = _point_columns(job, p)
     caught: list = []
     result = None
