@@ -147,16 +147,15 @@ def _scaler_names(fn: str, scalers: Any) -> list[str] | None:
     names; every name checked (it resolves, none twice)."""
     if scalers is None:
         return None
-    if isinstance(scalers, str):
-        names = [n.strip() for n in scalers.split(",") if n.strip()]
-    elif isinstance(scalers, Sequence) or isinstance(scalers, (set, frozenset)):
-        names = list(scalers)
-        for n in names:
-            if not isinstance(n, str) or not n.strip():
-                raise _bad(fn, "scalers", f"every scaler must be a name (str), got {n!r}")
-    else:
+    if isinstance(scalers, str):  # as the command's --scalers
+        return compare_module.parse_scalers(scalers, f"atls.api.{fn}", "scalers")
+    if not isinstance(scalers, (Sequence, set, frozenset)):
         raise _bad(fn, "scalers", f"must be a scaler's name, 'a,b,...' or a list of names, got {_kind(scalers)} "
                    f"{scalers!r}")
+    names = list(scalers)
+    for n in names:
+        if not isinstance(n, str) or not n.strip():
+            raise _bad(fn, "scalers", f"every scaler must be a name (str), got {n!r}")
     return check_scalers(names, f"atls.api.{fn}", "scalers")
 
 
@@ -235,13 +234,12 @@ def _prepared(fn: str, target: Any, build_scalers: bool = True) -> Prepared:
 
 
 def _spec(fn: str, experiment: Experiment, spec: Any) -> RunSpec:
-    """The run ``spec`` names (``None``: the first), else a UsageError listing the runs."""
+    """The run ``spec`` names (``None``: the first; a name or a RunSpec, as :func:`run` checked), else a
+    UsageError listing the runs."""
     if spec is None:
         return experiment.runs[0]
     if isinstance(spec, RunSpec):
         return _checked_spec(fn, spec)
-    if not isinstance(spec, str):
-        raise _bad(fn, "spec", f"must be a run's name or a RunSpec, got {_kind(spec)} {spec!r}")
     for r in experiment.runs:
         if r.name == spec:
             return r

@@ -84,14 +84,21 @@ def run_experiment(prepared, out_root: Path, force: bool, *, figures: bool = Tru
         written = write_run_outputs(stage, prepared, results, summary, figures=figures and bool(results),
                                     recording=recording and bool(results))
     print("  wrote " + ", ".join(str(folder / p.name) for p in written), file=stream)
+    _report_failures(e.name, "runs", rows)
+    return summary
+
+
+def _report_failures(experiment: str, what: str, rows: list[dict]) -> bool:
+    """Print (to stderr) which of ``rows`` failed and which produced non-finite values (``what``:
+    ``runs`` or ``scalers``); return whether any did."""
     failed = [r["name"] for r in rows if "error" in r]
     if failed:
-        print(f"atls: error: {e.name}: runs {', '.join(failed)} failed (their rows in summary.json say why)",
+        print(f"atls: error: {experiment}: {what} {', '.join(failed)} failed (their rows in summary.json say why)",
               file=sys.stderr)
     bad = [r["name"] for r in rows if "error" not in r and not r.get("finite", True)]
     if bad:
-        print(f"atls: error: {e.name}: runs {', '.join(bad)} produced non-finite values", file=sys.stderr)
-    return summary
+        print(f"atls: error: {experiment}: {what} {', '.join(bad)} produced non-finite values", file=sys.stderr)
+    return bool(failed or bad)
 
 
 def _cmd_run(args) -> int:
@@ -149,13 +156,7 @@ def _cmd_compare(args) -> int:
             written = write_compare_outputs(stage, result, summary, figures=not args.no_figures,
                                             recording=not args.no_recording)
     print("  wrote " + ", ".join(str(folder / p.name) for p in written))
-    if result.failed:
-        print(f"atls: error: {experiment.name}: scalers {', '.join(e.spec.name for e in result.failed)} failed "
-              "(their rows in summary.json say why)", file=sys.stderr)
-    bad = [r["name"] for r in rows if "error" not in r and not r.get("finite", True)]
-    if bad:
-        print(f"atls: error: {experiment.name}: scalers {', '.join(bad)} produced non-finite values", file=sys.stderr)
-    return EXIT_RUNS_FAILED if result.failed or bad else EXIT_OK
+    return EXIT_RUNS_FAILED if _report_failures(experiment.name, "scalers", rows) else EXIT_OK
 
 
 def _cmd_demo(args) -> int:

@@ -249,11 +249,13 @@ def summary_rows(file: Path) -> list[dict] | None:
 
 # --- configs ------------------------------------------------------------------------------------
 
-RUNS_NONE_ATLS = """
+RUN_NONE = """
 [[run]]
 name = "no_filter"
 scaler = "none"
+"""
 
+RUNS_NONE_ATLS = RUN_NONE + """
 [[run]]
 name = "filter"
 scaler = "atls"
@@ -287,7 +289,7 @@ def planar(folder: Path, duration: float = 0.3, runs: str = RUNS_NONE_ATLS, extr
 
 
 def plugin_run(scaler: str) -> str:
-    return RUNS_NONE_ATLS.split("[[run]]\nname = \"filter\"")[0] + f'[[run]]\nname = "plugin"\nscaler = "{scaler}"\n'
+    return RUN_NONE + f'\n[[run]]\nname = "plugin"\nscaler = "{scaler}"\n'
 
 
 def suite(folder: Path, experiments: Sequence[str], scalers: Sequence[str], seeds: int = 1,
@@ -383,15 +385,7 @@ kind = "trapezoidal"
 end = 1.0
 velocity = 2.0
 accel = 10.0
-
-[[run]]
-name = "no_filter"
-scaler = "none"
-
-[[run]]
-name = "filter"
-scaler = "atls"
-"""
+""" + RUNS_NONE_ATLS
 
 
 def urdf_arm(folder: Path, mass2: float = 1.0, effort1: float = 60.0, effort2: float = 30.0,

@@ -31,6 +31,37 @@ def on_import_path(root: Path, module_prefix: str) -> Iterator[Path]:
         for mod in [m for m in sys.modules if m.startswith(module_prefix)]:
             del sys.modules[mod]
 
+
+@contextlib.contextmanager
+def plugin_module(root: Path, name: str, text: str) -> Iterator[Path]:
+    """The module ``name`` of source ``text`` written under ``root`` and importable (by the spawned
+    workers too: :func:`on_import_path`) while the block runs."""
+    (root / f"{name}.py").write_text(text)
+    with on_import_path(root, name):
+        yield root
+
+
+PLAIN_SCALER = '''
+from atls.scalers import PathSample
+
+
+class Plain:
+    """x(t) = r(t): the nominal time-law."""
+
+    name = "plain"
+
+    def __init__(self, context, options):
+        self.timelaw = context.timelaw
+
+    def reset(self):
+        pass
+
+    def sample(self, k, t, q, qdot):
+        x, xdot, xddot = self.timelaw.evaluate(t)
+        return PathSample(x, xdot, xddot, x, xdot)
+'''
+"""The source of a plugin scaler that plays the nominal time-law, for test plugins to extend."""
+
 # A two-hinge arm with gravity, off-axis centres of mass and damping, written
 # inline so that the dynamics tests do not depend on a file in models/.
 ARM_XML = """

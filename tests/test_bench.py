@@ -13,7 +13,7 @@ import statistics
 from pathlib import Path
 
 import pytest
-from conftest import on_import_path
+from conftest import plugin_module
 
 from atls.bench import rules
 from atls.bench.leaderboard import ExperimentInfo, build_leaderboard
@@ -72,9 +72,7 @@ overrides = {{ "experiment.duration" = 2.0 }}
 @pytest.fixture(scope="module")
 def plugin_path(tmp_path_factory):
     """The plugin module on sys.path and PYTHONPATH (the spawned workers import it too)."""
-    root = tmp_path_factory.mktemp("plugin")
-    (root / "bench_plugin.py").write_text(PLUGIN)
-    with on_import_path(root, "bench_plugin"):
+    with plugin_module(tmp_path_factory.mktemp("plugin"), "bench_plugin", PLUGIN) as root:
         yield root
 
 

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
-from conftest import on_import_path
+from conftest import PLAIN_SCALER, plugin_module
 
 from atls import sweep as sw
 from atls.cli import main
@@ -38,25 +38,7 @@ PLUGIN = '''
 import os
 import sys
 import time
-
-from atls.scalers import PathSample
-
-
-class Plain:
-    """x(t) = r(t): the nominal time-law."""
-
-    name = "plain"
-
-    def __init__(self, context, options):
-        self.timelaw = context.timelaw
-
-    def reset(self):
-        pass
-
-    def sample(self, k, t, q, qdot):
-        x, xdot, xddot = self.timelaw.evaluate(t)
-        return PathSample(x, xdot, xddot, x, xdot)
-
+''' + PLAIN_SCALER + '''
 
 class Exits(Plain):
     """Calls sys.exit(5) in the middle of the run."""
@@ -95,9 +77,7 @@ def config(folder: Path, sweep_text: str = SMALL, name: str = "tiny", duration: 
 
 @pytest.fixture(scope="module")
 def plugin(tmp_path_factory):
-    root = tmp_path_factory.mktemp("plugin")
-    (root / "sweep_faults_plugin.py").write_text(PLUGIN)
-    with on_import_path(root, "sweep_faults_plugin"):
+    with plugin_module(tmp_path_factory.mktemp("plugin"), "sweep_faults_plugin", PLUGIN) as root:
         yield root
 
 

@@ -10,6 +10,7 @@ import math
 import sys
 
 import pytest
+from conftest import PLAIN_SCALER, plugin_module
 
 from atls.cli import main
 from atls.core.errors import ConfigError
@@ -250,18 +251,10 @@ def test_resume_runs_only_what_is_missing(tmp_path, capsys):
 NAN_PLUGIN = '''
 """A scaler of one's own whose path motion turns to NaN halfway: a run with non-finite figures."""
 import math
+''' + PLAIN_SCALER + '''
 
-from atls.scalers import PathSample
-
-
-class Nan:
+class Nan(Plain):
     name = "nan"
-
-    def __init__(self, context, options):
-        self.timelaw = context.timelaw
-
-    def reset(self):
-        pass
 
     def sample(self, k, t, q, qdot):
         x, xdot, xddot = self.timelaw.evaluate(t)
@@ -271,10 +264,7 @@ class Nan:
 
 @pytest.fixture
 def nan_scaler(tmp_path):
-    from conftest import on_import_path
-
-    (tmp_path / "sweep_nan_plugin.py").write_text(NAN_PLUGIN)
-    with on_import_path(tmp_path, "sweep_nan_plugin"):
+    with plugin_module(tmp_path, "sweep_nan_plugin", NAN_PLUGIN):
         yield "sweep_nan_plugin:Nan"
 
 

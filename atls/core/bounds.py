@@ -225,6 +225,7 @@ class ReferenceEvaluator:
     def __init__(self, dynamics: Dynamics, path: GeometricPath, kp: np.ndarray, kv: np.ndarray,
                  constraints: tuple[Constraint, ...]) -> None:
         self.dynamics, self.path, self.kp, self.kv, self.constraints = dynamics, path, kp, kv, constraints
+        self._first, self._others = constraints[0], constraints[1:]  # split once, not at each sample
         self.g = np.zeros((3, path.n))
         self.b1 = np.zeros(path.n)
         self.b2 = np.zeros(path.n)
@@ -259,9 +260,8 @@ class ReferenceEvaluator:
         b2 += e  # + Kv edot
         self.b1, self.b2 = b1, b2
         self.x, self.xdot, self.q, self.qdot = x, xdot, q, qdot  # what the constraints read (ConstraintInput)
-        first, *others = self.constraints  # intersect(), inline: this runs once a sample
-        u_min, u_max, v_max = first.bounds(self)
-        for c in others:
+        u_min, u_max, v_max = self._first.bounds(self)  # intersect(), inline: this runs once a sample
+        for c in self._others:
             lo, hi, w = c.bounds(self)
             u_min, u_max, v_max = _lower(u_min, lo), _upper(u_max, hi), _upper(v_max, w)
         return Bounds(u_min, u_max, 0.0, v_max)

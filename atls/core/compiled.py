@@ -22,7 +22,7 @@ import warnings
 from types import ModuleType
 from typing import Any, Callable
 
-__all__ = ["PURE_PYTHON", "FallbackWarning", "load", "settle", "warn_fallback"]
+__all__ = ["PURE_PYTHON", "FallbackWarning", "load", "settle", "settled_on_first_use", "warn_fallback"]
 
 PURE_PYTHON = "ATLS_PURE_PYTHON"
 """The environment variable that chooses the pure-Python references."""
@@ -74,3 +74,22 @@ def settle(namespace: dict[str, Any], names: tuple[str, str, str], check: Callab
             if outcome[2] is not None:
                 warn_fallback(outcome[2], instead, category, stacklevel=4)
     return namespace[names[0]], namespace[names[1]], namespace[names[2]]
+
+
+def settled_on_first_use(namespace: dict[str, Any], names: tuple[str, str, str],
+                         check: Callable[[], tuple[Any, str, str | None]], instead: str,
+                         category: type[FallbackWarning]) -> tuple[Callable[[], tuple[Any, str, str | None]],
+                                                                   Callable[[str], Any]]:
+    """A compiled part's module's ``(_settled, __getattr__)``: ``_settled()`` is :func:`settle` with these
+    arguments (the part, its implementation name and problem, checked on the first call); the module
+    ``__getattr__`` runs it on the first read of any of ``names``."""
+
+    def _settled() -> tuple[Any, str, str | None]:
+        return settle(namespace, names, check, instead, category)
+
+    def __getattr__(name: str) -> Any:
+        if name in names:
+            return _settled()[names.index(name)]
+        raise AttributeError(f"module {namespace['__name__']!r} has no attribute {name!r}")
+
+    return _settled, __getattr__

@@ -340,21 +340,11 @@ def _load_core():
     return _cfilter.Core, "C", None
 
 
-_SETTLED = ("_Core", "IMPLEMENTATION", "C_CORE_PROBLEM")
-"""The module attributes :func:`_settled` sets on first use (none before: see :mod:`atls.core.compiled`)."""
-
-
-def _settled() -> tuple[type, str, str | None]:
-    """``(core class, implementation name, problem)``: :func:`_load_core`, run once on first use."""
-    return compiled.settle(globals(), _SETTLED, _load_core, "the ATLS filter uses its pure-Python core",
-                           CoreFallbackWarning)
-
-
-def __getattr__(name: str):
-    """``IMPLEMENTATION``, ``C_CORE_PROBLEM`` (and ``_Core``): the C core's check runs on their first read."""
-    if name in _SETTLED:
-        return _settled()[_SETTLED.index(name)]
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+# IMPLEMENTATION, C_CORE_PROBLEM (and _Core): plain module attributes once the check has run, on the
+# first call of _settled() or the first read of one of them (atls.core.compiled.settle)
+_settled, __getattr__ = compiled.settled_on_first_use(
+    globals(), ("_Core", "IMPLEMENTATION", "C_CORE_PROBLEM"), _load_core,
+    "the ATLS filter uses its pure-Python core", CoreFallbackWarning)
 
 
 def _real(name: str, value, limit: float = _INF) -> float:

@@ -81,6 +81,16 @@ def _argument(error: ConfigError, prefix: str, fn: str) -> ConfigError:
     return type(error)(fn, key or prefix, error.message)
 
 
+def _section(section: str, read: Any, table: dict[str, Any]) -> dict[str, Any]:
+    """``table``, checked as the config's ``[section]`` by its reader ``read`` (``config._robot``, ...);
+    a complaint names the argument of ``atls.api.<section>``."""
+    try:
+        read(Path(f"atls.api.{section}"), {section: table})
+    except ConfigError as exc:
+        raise _argument(exc, section, f"atls.api.{section}") from None
+    return table
+
+
 def robot(model: str, *, tau_max: Sequence[float] | None = None, tau_min: Sequence[float] | None = None,
           qdot_max: Sequence[float] | None = None, qdot_min: Sequence[float] | None = None,
           fixed_joints: Sequence[str] | None = None, tool_frame: str | None = None,
@@ -107,11 +117,7 @@ def robot(model: str, *, tau_max: Sequence[float] | None = None, tau_min: Sequen
                    fixed_joints=fixed_joints, tool_frame=tool_frame, effort=effort, velocity=velocity)
     if isinstance(model, str) and not Path(model).is_absolute() and Path(model).is_file():
         table["model"] = str(Path(model).resolve())  # relative to the caller, not to a config file
-    try:
-        config._robot(Path("atls.api.robot"), {"robot": table})
-    except ConfigError as exc:
-        raise _argument(exc, "robot", "atls.api.robot") from None
-    return RobotSpec(table)
+    return RobotSpec(_section("robot", config._robot, table))
 
 
 def plant(*, integrator: str | None = None, timestep: float | None = None,
@@ -130,12 +136,8 @@ def plant(*, integrator: str | None = None, timestep: float | None = None,
     Raises:
         ConfigError: naming the argument.
     """
-    table = _given(integrator=integrator, timestep=timestep, velocity_saturation=velocity_saturation)
-    try:
-        config._plant(Path("atls.api.plant"), {"plant": table})
-    except ConfigError as exc:
-        raise _argument(exc, "plant", "atls.api.plant") from None
-    return PlantSpec(table)
+    return PlantSpec(_section("plant", config._plant, _given(integrator=integrator, timestep=timestep,
+                                                          velocity_saturation=velocity_saturation)))
 
 
 def controller(kp: Sequence[float], kv: Sequence[float], *, torque_saturation: bool = True) -> ControllerSpec:
@@ -152,12 +154,8 @@ def controller(kp: Sequence[float], kv: Sequence[float], *, torque_saturation: b
     Raises:
         ConfigError: naming the argument (``atls.api.controller: kv: kp has 2 entries, kv has 1``).
     """
-    table = _given(kp=kp, kv=kv, torque_saturation=torque_saturation)
-    try:
-        config._controller(Path("atls.api.controller"), {"controller": table})
-    except ConfigError as exc:
-        raise _argument(exc, "controller", "atls.api.controller") from None
-    return ControllerSpec(table)
+    return ControllerSpec(_section("controller", config._controller,
+                                   _given(kp=kp, kv=kv, torque_saturation=torque_saturation)))
 
 
 def _kind_spec(fn: str, section: str, registry: Any, kind: str, params: dict[str, Any]) -> KindSpec:

@@ -208,11 +208,16 @@ def _simulate(plant: Plant, loop: str, cycle: str, scaler: scalers.Scaler, path,
 
 def run_all(prepared: Prepared, *, progress: Callable[[RunSpec], None] | None = None) -> list[RunResult]:
     """Every run of the experiment, in order (``progress`` is told of each before it starts)."""
+    return _each(prepared, run, progress)
+
+
+def _each(prepared: Prepared, one: Callable, progress: Callable[[RunSpec], None] | None) -> list:
+    """``one(prepared, spec)`` for every run of the experiment, in order, ``progress`` told of each first."""
     out = []
     for spec in prepared.experiment.runs:
         if progress is not None:
             progress(spec)
-        out.append(run(prepared, spec))
+        out.append(one(prepared, spec))
     return out
 
 
@@ -238,12 +243,7 @@ def attempt(prepared: Prepared, spec: RunSpec, **options) -> RunResult | RunFail
 def run_each(prepared: Prepared, *, progress: Callable[[RunSpec], None] | None = None
              ) -> list[RunResult | RunFailure]:
     """Every run of the experiment, in order, each as :func:`attempt` gives it."""
-    out: list[RunResult | RunFailure] = []
-    for spec in prepared.experiment.runs:
-        if progress is not None:
-            progress(spec)
-        out.append(attempt(prepared, spec))
-    return out
+    return _each(prepared, attempt, progress)
 
 
 def run_warnings(result: RunResult, prepared: Prepared, sample_us: float | None = None) -> list[AtlsWarning]:

@@ -48,7 +48,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from atls.core.bounds import CTTerms
+from atls.core.bounds import KBE, CTTerms
 from atls.core.dynamics import Limits
 from atls.core.errors import AtlsError
 from atls.core.options import Option, OptionError, effective_options
@@ -88,6 +88,11 @@ class ScalerContext:
     T: float
     duration: float
     extras: dict[str, Any] = field(default_factory=dict)
+
+    def kbe(self, torque_margin: float = 0.0) -> KBE:
+        """The KBE (9)-(15) of this run's dynamics model, path, limits and gains, with ``torque_margin``
+        (:data:`TORQUE_MARGIN`)."""
+        return KBE(self.dynamics, self.path, self.limits, self.kp, self.kv, torque_margin=torque_margin)
 
 
 ScalerFactory = Callable[[ScalerContext, dict[str, Any]], Scaler]

@@ -6,7 +6,6 @@ from typing import Any
 
 import numpy as np
 
-from atls.core.bounds import KBE
 from atls.core.filter import ATLSFilter
 from atls.scalers import COMPENSATED, TORQUE_MARGIN, PathSample, ScalerContext, register
 
@@ -24,14 +23,7 @@ class ATLSScaler:
 
     def __init__(self, context: ScalerContext, options: dict[str, Any]) -> None:
         self.timelaw = context.timelaw
-        self.kbe = KBE(
-            context.dynamics,
-            context.path,
-            context.limits,
-            context.kp,
-            context.kv,
-            torque_margin=options["torque_margin"],
-        )
+        self.kbe = context.kbe(options["torque_margin"])
         self.x0 = context.path.x_start
         self.filter = ATLSFilter(context.T, x0=self.x0, compensated=options["compensated"])
 

@@ -34,7 +34,6 @@ from typing import Any
 
 import numpy as np
 
-from atls.core.bounds import KBE
 from atls.core.pathfilter import BoundConditioner, PathState, StateReadout, midpoint_input
 from atls.core.timelaws import TimeLawInverse
 from atls.scalers import TORQUE_MARGIN, PathSample, ScalerContext, register
@@ -54,8 +53,7 @@ class DahlNielsenScaler(StateReadout):
     def __init__(self, context: ScalerContext, options: dict[str, Any]) -> None:
         self.timelaw = context.timelaw
         self.T = float(context.T)
-        self.kbe = KBE(context.dynamics, context.path, context.limits, context.kp, context.kv,
-                       torque_margin=float(options.get("torque_margin", 0.0)))
+        self.kbe = context.kbe(float(options.get("torque_margin", 0.0)))
         self.profile = TimeLawInverse(context.timelaw, self.T)
         self.held = BoundConditioner()
         self.state = PathState()

@@ -41,7 +41,6 @@ from typing import Any
 import numpy as np
 from ruckig import ControlInterface, InputParameter, OutputParameter, Ruckig, RuckigError
 
-from atls.core.bounds import KBE
 from atls.core.pathfilter import BoundConditioner, PathState, clip, midpoint_input, widen_to_zero
 from atls.scalers import TORQUE_MARGIN, PathSample, ScalerContext, register
 
@@ -60,8 +59,7 @@ class RuckigScaler:
     def __init__(self, context: ScalerContext, options: dict[str, Any]) -> None:
         self.timelaw = context.timelaw
         self.T = float(context.T)
-        self.kbe = KBE(context.dynamics, context.path, context.limits, context.kp, context.kv,
-                       torque_margin=float(options.get("torque_margin", 0.0)))
+        self.kbe = context.kbe(float(options.get("torque_margin", 0.0)))
         self.otg = Ruckig(1, self.T)
         self.inp = InputParameter(1)
         self.out = OutputParameter(1)

@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from atls.core.bounds import KBE, shrunk_torque_range
+from atls.core.bounds import shrunk_torque_range
 from atls.core.dynamics import Limits
 from atls.core.lookahead import PathDynamics, path_dynamics
 from atls.core.paths import GeometricPath
@@ -221,7 +221,7 @@ class ToppraScaler:
                                             grid_points=options["grid_points"], torque_margin=margin)
         self.precompute_s = time.perf_counter() - t0
         self.timelaw = context.timelaw
-        self.kbe = KBE(context.dynamics, context.path, context.limits, context.kp, context.kv, torque_margin=margin)
+        self.kbe = context.kbe(margin)
 
     def reset(self) -> None:
         pass

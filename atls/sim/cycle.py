@@ -188,7 +188,6 @@ class LeanCycle:
                                    [int(j) for j in actuator_joint], [float(x) for x in actuator_gear], T, t0)
         self.kbe = _kernel_kbe(scaler)
         """The scaler's KBE, when the kernel computes it (:func:`_kernel_kbe`), else ``None``."""
-        self._fast: KBE | None = None
         self.sample_ns: list[int] = []
         """The durations of the timed ``sample`` calls (one in ``TIMED_MASK + 1``) [ns]."""
 
@@ -198,13 +197,12 @@ class LeanCycle:
             self.kernel.use_kbe(np.vstack([kbe.kp, kbe.kv, kbe.dynamics.friction, kbe.tau_min, kbe.tau_max,
                                            kbe.qdot_min, kbe.qdot_max]))
             # the scaler's ``kbe`` (Scaler protocol) is, for the run, the same KBE built with the kernel's evaluator
-            self._fast = kbe.using(lambda same: _KernelEvaluator(same, self.kernel, self.terms, self.a))
-            self.scaler.kbe = self._fast
+            self.scaler.kbe = kbe.using(lambda same: _KernelEvaluator(same, self.kernel, self.terms, self.a))
         return self
 
     def __exit__(self, *exc) -> None:
-        if self._fast is not None:
-            self.scaler.kbe, self._fast = self.kbe, None
+        if self.kbe is not None:
+            self.scaler.kbe = self.kbe
         self.sensor.dropouts += self.kernel.dropouts
         self.controller.held += self.kernel.held
         self.log.length = self.kernel.k
@@ -365,18 +363,8 @@ def _load_kernel():
     return _ccycle, "C", None
 
 
-_SETTLED = ("_ccycle", "IMPLEMENTATION", "C_CYCLE_PROBLEM")
-"""The module attributes :func:`_settled` sets on first use (none before: see :mod:`atls.core.compiled`)."""
-
-
-def _settled() -> tuple:
-    """``(atls.sim._ccycle or None, implementation name, problem)``: :func:`_load_kernel`, run once on first use."""
-    return compiled.settle(globals(), _SETTLED, _load_kernel, "runs use the reference control cycle",
-                           CycleFallbackWarning)
-
-
-def __getattr__(name: str):
-    """``IMPLEMENTATION``, ``C_CYCLE_PROBLEM`` (and ``_ccycle``): the kernel's check runs on their first read."""
-    if name in _SETTLED:
-        return _settled()[_SETTLED.index(name)]
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+# IMPLEMENTATION, C_CYCLE_PROBLEM (and _ccycle): plain module attributes once the check has run, on the
+# first call of _settled() or the first read of one of them (atls.core.compiled.settle)
+_settled, __getattr__ = compiled.settled_on_first_use(
+    globals(), ("_ccycle", "IMPLEMENTATION", "C_CYCLE_PROBLEM"), _load_kernel,
+    "runs use the reference control cycle", CycleFallbackWarning)

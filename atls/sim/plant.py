@@ -105,21 +105,11 @@ def _load_loop():
     return _cplant, "C", None
 
 
-_SETTLED = ("_cplant", "IMPLEMENTATION", "C_LOOP_PROBLEM")
-"""The module attributes :func:`_settled` sets on first use (none before: see :mod:`atls.core.compiled`)."""
-
-
-def _settled() -> tuple:
-    """``(atls.sim._cplant or None, implementation name, problem)``: :func:`_load_loop`, run once on first use."""
-    return compiled.settle(globals(), _SETTLED, _load_loop, "the plant uses its Python substep loop",
-                           PlantFallbackWarning)
-
-
-def __getattr__(name: str):
-    """``IMPLEMENTATION``, ``C_LOOP_PROBLEM`` (and ``_cplant``): the compiled loop's check runs on their first read."""
-    if name in _SETTLED:
-        return _settled()[_SETTLED.index(name)]
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+# IMPLEMENTATION, C_LOOP_PROBLEM (and _cplant): plain module attributes once the check has run, on the
+# first call of _settled() or the first read of one of them (atls.core.compiled.settle)
+_settled, __getattr__ = compiled.settled_on_first_use(
+    globals(), ("_cplant", "IMPLEMENTATION", "C_LOOP_PROBLEM"), _load_loop,
+    "the plant uses its Python substep loop", PlantFallbackWarning)
 
 
 def actuator_map(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:

@@ -54,7 +54,6 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
 
 
 def command(args: argparse.Namespace) -> int:
-    # the sweep machinery (pyarrow, the backends) loads when a sweep runs, not with the parser
     out = out_root("atls sweep", args.out)
     sweep = load_sweep(args.config)
     if args.seeds is not None:

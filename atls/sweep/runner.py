@@ -196,12 +196,14 @@ class _TableWriter:
             cost = 0.0 if first else self._last - t
             self._interval, first = max(self._every_s, min(WRITE_CAP_S, 50 * cost)), False
 
-    def close(self) -> None:
-        """Stop writing (a write under way is finished first)."""
+    def close(self) -> bool:
+        """Stop writing (a write under way is finished first); whether rows are left unwritten (or the
+        last write failed)."""
         with self.lock:
             self._stop = True
             self.lock.notify()
         self._thread.join()
+        return self._dirty or self.error is not None
 
 
 def _settings_of(jobs: Jobs) -> Callable[[dict], str | None]:
@@ -310,9 +312,9 @@ def run_points(backend: Backend, jobs: Jobs, points: list[dict], table: Path, by
     (:func:`check_resumable`), those that failed for a reason not their own are run again, and
     the scaled gains of ``points`` are checked (:func:`_warn_gains`).  The table is rewritten by
     :class:`_TableWriter` at most :data:`WRITE_CAP_S` after a run finished (and at most every
-    ``write_every_s``); it is always written at the end and when interrupted (Ctrl-C, SIGTERM),
-    which returns with ``interrupted`` set instead of raising (also where the command's handler
-    recorded an interrupt whose exception Python swallowed, :mod:`atls.experiment.interrupts`: then the caller
+    ``write_every_s``); at the end and when interrupted (Ctrl-C, SIGTERM) it holds every row
+    (what the writer had not written yet is written then), and an interrupt returns with
+    ``interrupted`` set instead of raising (also where the command's handler recorded an interrupt whose exception Python swallowed, :mod:`atls.experiment.interrupts`: then the caller
     publishes no statistics or report either)."""
     err = err or sys.stderr
     check_resumable(table, by_id.values(), jobs)
@@ -343,9 +345,9 @@ def run_points(backend: Backend, jobs: Jobs, points: list[dict], table: Path, by
     except KeyboardInterrupt:
         interrupted = True
     finally:
-        writer.close()
+        unwritten = writer.close()
         bar.close()
-        if new or not table.exists():
+        if unwritten or not table.exists():
             write_table(table, ordered(), origin)
     interrupted = interrupted or interrupts.requested()  # also one whose KeyboardInterrupt Python swallowed
     return Progress(new, failed_now, time.perf_counter() - t0, interrupted)
