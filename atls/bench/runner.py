@@ -27,7 +27,7 @@ from atls.bench.report import render_report
 from atls.bench.rules import path_size
 from atls.bench.suite import Suite
 from atls.core.errors import UsageError
-from atls.core.filter import IMPLEMENTATION
+from atls.core import filter as filters
 from atls.experiment.prepare import prepare
 from atls.experiment.provenance import versions
 from atls.experiment.summary import json_safe
@@ -137,7 +137,7 @@ def _publish(plan: Plan, prepared: dict, by_id: dict, out_dir: Path, meta: dict[
 
 def _meta(suite: Suite, backend: str, runs: int, new: int, wall: float, load) -> dict[str, Any]:
     return {"created": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-            "suite_file": str(suite.source), "versions": versions(), "filter_core": IMPLEMENTATION,
+            "suite_file": str(suite.source), "versions": versions(), "filter_core": filters.IMPLEMENTATION,
             "backend": backend, "runs": runs, "new_runs": new, "grid_wall_s": wall, "load": load,
             "seeds": f"{suite.seeds[0]}..{suite.seeds[-1]}" if list(suite.seeds) == list(
                 range(suite.seeds[0], suite.seeds[-1] + 1)) else ", ".join(map(str, suite.seeds)),

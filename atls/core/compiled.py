@@ -82,7 +82,10 @@ def settled_on_first_use(namespace: dict[str, Any], names: tuple[str, str, str],
                                                                    Callable[[str], Any]]:
     """A compiled part's module's ``(_settled, __getattr__)``: ``_settled()`` is :func:`settle` with these
     arguments (the part, its implementation name and problem, checked on the first call); the module
-    ``__getattr__`` runs it on the first read of any of ``names``."""
+    ``__getattr__`` runs it on the first read of any of ``names``.
+
+    ``namespace``: the module's globals, where the outcome is stored under ``names``; ``check``: the
+    part's check; ``instead``: what runs when it fails, for the warning; ``category``: its warning class."""
 
     def _settled() -> tuple[Any, str, str | None]:
         return settle(namespace, names, check, instead, category)

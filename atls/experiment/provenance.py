@@ -14,7 +14,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from atls.core.filter import IMPLEMENTATION
+from atls.core import filter as filters
 from atls.experiment.prepare import model_path
 
 __all__ = ["config_hash", "versions", "provenance", "DISTRIBUTIONS"]
@@ -50,4 +50,4 @@ def versions() -> dict[str, str | None]:
 
 def provenance(experiment) -> dict[str, Any]:
     """The config hash, the versions and the filter core, as summary.json records them."""
-    return {"config_hash": config_hash(experiment), "versions": versions(), "filter_core": IMPLEMENTATION}
+    return {"config_hash": config_hash(experiment), "versions": versions(), "filter_core": filters.IMPLEMENTATION}

@@ -17,6 +17,7 @@ the reference and the fall-back.  ``RunResult.plant_loop`` and ``control_cycle``
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
@@ -27,7 +28,7 @@ import numpy as np
 
 from atls import scalers
 from atls.core.errors import AtlsWarning
-from atls.core.filter import IMPLEMENTATION as FILTER_CORE
+from atls.core import filter as filters
 from atls.experiment import interrupts
 from atls.experiment.metrics import RunMetrics, compute_metrics
 from atls.experiment.prepare import Prepared
@@ -42,17 +43,23 @@ __all__ = ["RunResult", "RunFailure", "run", "run_all", "run_each", "attempt", "
            "run_warnings", "SlowScalerWarning", "IncompleteRunWarning", "FILTER_CORE", "PLANT_LOOP", "CONTROL_CYCLE",
            "choose"]
 
-PLANT_LOOP = plants.IMPLEMENTATION
-"""The plant loop a run uses by default: ``"C"`` (compiled) or ``"Python"``."""
-
-
 def _default_cycle(loop: str) -> str:
     """The control cycle a loop runs by default: the lean one where built, in the compiled loop only."""
     return lean.IMPLEMENTATION if loop == "C" else "Python"
 
 
-CONTROL_CYCLE = _default_cycle(PLANT_LOOP)
-"""The control cycle a run uses by default: ``"C"`` (the lean cycle, in the compiled loop only) or ``"Python"``."""
+def __getattr__(name: str) -> str:
+    """``PLANT_LOOP`` (the plant loop a run uses by default: ``"C"`` or ``"Python"``), ``CONTROL_CYCLE``
+    (its control cycle: ``"C"``, the lean cycle in the compiled loop only, or ``"Python"``) and
+    ``FILTER_CORE`` (the filter's core), read when asked: the compiled parts' checks run on first use,
+    not when this module is imported."""
+    if name == "PLANT_LOOP":
+        return plants.IMPLEMENTATION
+    if name == "CONTROL_CYCLE":
+        return _default_cycle(plants.IMPLEMENTATION)
+    if name == "FILTER_CORE":
+        return filters.IMPLEMENTATION
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass
@@ -72,7 +79,7 @@ class RunResult:
     metrics: RunMetrics
     wall_s: float
     realtime_factor: float
-    filter_core: str = FILTER_CORE
+    filter_core: str = dataclasses.field(default_factory=lambda: filters.IMPLEMENTATION)
     plant_loop: str = "Python"
     """The substep loop that ran: ``"C"`` (atls/sim/_cplant.c) or ``"Python"`` (the reference)."""
     control_cycle: str = "Python"
@@ -107,7 +114,7 @@ def choose(plant_loop: str | None = None, control_cycle: str | None = None) -> t
     for name, value in (("plant_loop", plant_loop), ("control_cycle", control_cycle)):
         if value not in (None, "C", "Python"):
             raise ValueError(f"{name} must be 'C', 'Python' or None, got {value!r}")
-    loop = plant_loop or PLANT_LOOP
+    loop = plant_loop or plants.IMPLEMENTATION
     if loop == "C" and plants.IMPLEMENTATION != "C":
         raise ValueError(f"the compiled plant loop is not available: {plants.C_LOOP_PROBLEM or 'ATLS_PURE_PYTHON'}")
     cycle = control_cycle or _default_cycle(loop)
