@@ -45,12 +45,28 @@ class RneaModels(Protocol):
 
 @dataclass(frozen=True)
 class Limits:
-    """Torque bounds (6) and joint-velocity bounds (7), one entry per joint."""
+    """Torque bounds (6) and joint-velocity bounds (7), one entry per joint, and the limits of a real
+    arm's interface that third-order scaling respects (``None`` where not declared).
+
+    ``qddot_max`` [joint units/s^2], ``qdddot_max`` [joint units/s^3] and ``tau_rate_max`` [N m/s] are
+    symmetric, one entry per joint (a real controller rejects a command beyond them);
+    ``tool_speed_max`` [m/s] bounds the linear speed of the robot's tool frame (the collaborative-robot
+    limit).  ``interface_source`` names where the interface limits come from (a datasheet, a header).
+    """
 
     tau_min: np.ndarray
     tau_max: np.ndarray
     qdot_min: np.ndarray
     qdot_max: np.ndarray
+    qddot_max: np.ndarray | None = None
+    qdddot_max: np.ndarray | None = None
+    tau_rate_max: np.ndarray | None = None
+    tool_speed_max: float | None = None
+    interface_source: str | None = None
+
+    def interface(self) -> dict[str, np.ndarray]:
+        """The declared interface limits by name (``qddot_max``, ``qdddot_max``, ``tau_rate_max``)."""
+        return {k: v for k in ("qddot_max", "qdddot_max", "tau_rate_max") if (v := getattr(self, k)) is not None}
 
     def problems(self) -> list[str]:
         """What makes these limits unusable (empty when they are fine)."""
@@ -69,4 +85,11 @@ class Limits:
             out.append("qdot_max must be > 0 for every joint")
         if not np.all(np.isfinite(self.tau_min)) or not np.all(np.isfinite(self.tau_max)):
             out.append("torque bounds must be finite")
+        for name, value in self.interface().items():
+            if value.shape != self.tau_max.shape:
+                out.append(f"{name} has {value.size} entries, the robot has {self.tau_max.size} joints")
+            elif np.any(np.isnan(value)) or np.any(value <= 0):
+                out.append(f"{name} must be > 0 for every joint")
+        if self.tool_speed_max is not None and not self.tool_speed_max > 0:
+            out.append("tool_speed_max must be > 0")
         return out
