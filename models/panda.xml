@@ -8,6 +8,8 @@
   limits are the custom numeric 'atls_velocity_limit'; viscous friction is the
   URDF joint damping. No meshes: atls.sim.arms.add_visual_meshes adds the installed
   ones at load time; the capsules below are massless and collide with nothing.
+  Interface limits of the real arm (libfranka include/franka/rate_limiting.h): the numerics
+  atls_acceleration_limit, atls_jerk_limit, atls_torque_rate_limit (MuJoCo's physics ignores them).
 -->
 <mujoco model="panda">
   <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>
@@ -16,6 +18,10 @@
   </option>
   <custom>
     <numeric name="atls_velocity_limit" data="2.175 2.175 2.175 2.175 2.61 2.61 2.61"/>
+    <numeric name="atls_acceleration_limit" data="15 7.5 10 12.5 15 20 20"/>
+    <numeric name="atls_jerk_limit" data="7500 3750 5000 6250 7500 10000 10000"/>
+    <numeric name="atls_torque_rate_limit" data="1000 1000 1000 1000 1000 1000 1000"/>
+    <text name="atls_interface_source" data="libfranka include/franka/rate_limiting.h"/>
     <text name="atls_urdf" data="example-robot-data/robots/panda_description/urdf/panda.urdf"/>
     <text name="atls_urdf_fixed_joints" data="panda_finger_joint1 panda_finger_joint2"/>
   </custom>

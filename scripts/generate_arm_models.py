@@ -14,6 +14,9 @@ What the generated file adds or leaves out:
 
 * one ``<motor>`` per joint; ``ctrlrange`` = ``forcerange`` = the URDF effort;
 * the URDF velocity limits as ``<custom><numeric name="atls_velocity_limit">``;
+* the real arm's interface limits where the alias declares them (Panda: Franka's), one
+  ``<custom><numeric>`` per limit (``atls.sim.robots.INTERFACE_NUMERICS``) and their source as
+  ``<custom><text name="atls_interface_source">``; MuJoCo's physics ignores numerics;
 * gravity -9.81 z, RK4 at 1e-4 s (as the Cartesian model), contacts disabled
   (the arm moves in free space; mesh contacts would cost about 4x per step);
 * Panda's finger joints welded (the 7 arm joints only);
@@ -41,7 +44,7 @@ import pinocchio as pin
 
 from atls.sim import urdf
 from atls.sim.arms import ARMS, FIXED_JOINTS_TEXT, TOOL_SITE, URDF_TEXT, urdf_path
-from atls.sim.robots import VELOCITY_LIMIT_NUMERIC
+from atls.sim.robots import INTERFACE_NUMERICS, INTERFACE_SOURCE_TEXT, VELOCITY_LIMIT_NUMERIC
 from atls.sim.urdf_robot import pinocchio_model
 
 REPO = Path(__file__).resolve().parents[1]
@@ -94,6 +97,23 @@ def tool_site(name: str, m: mujoco.MjModel) -> tuple[int, np.ndarray, np.ndarray
     return int(m.jnt_bodyid[jid]), np.array(placement.translation), np.array([xyzw[3], *xyzw[:3]])
 
 
+def interface_numerics(name: str, joints: tuple[str, ...]) -> dict[str, str]:
+    """The arm's declared interface limits as numeric data, by numeric name, in the order of ``joints``."""
+    declared = ARMS[name].interface
+    if declared is None:
+        return {}
+    missing = [j for j in joints if j not in declared.joints]
+    if missing:
+        raise RuntimeError(f"{name}: the interface limits name no joint {', '.join(missing)}")
+    out = {}
+    for key, values in declared.declared().items():
+        if key != "tool_speed_max":
+            by_name = dict(zip(declared.joints, values))
+            values = [by_name[j] for j in joints]
+        out[INTERFACE_NUMERICS[key]] = vec(values) if isinstance(values, list) else fmt(values)
+    return out
+
+
 def mjcf(name: str) -> str:
     """The MJCF text of one arm."""
     src = ARMS[name]
@@ -108,6 +128,7 @@ def mjcf(name: str) -> str:
     if m.nq != m.nv or m.neq or m.ntendon:
         raise RuntimeError(f"{name}: only 1-DoF joints, no equality constraints or tendons")
     tool_body, tool_pos, tool_quat = tool_site(name, m)
+    interface = interface_numerics(name, joints)
     dist = importlib.metadata.distribution("example-robot-data")
 
     children: dict[int, list[int]] = {b: [] for b in range(m.nbody)}
@@ -127,6 +148,9 @@ def mjcf(name: str) -> str:
     w(f"  limits are the custom numeric {VELOCITY_LIMIT_NUMERIC!r}; viscous friction is the")
     w("  URDF joint damping. No meshes: atls.sim.arms.add_visual_meshes adds the installed")
     w("  ones at load time; the capsules below are massless and collide with nothing.")
+    if interface:
+        w(f"  Interface limits of the real arm ({src.interface.source}): the numerics")
+        w(f"  {', '.join(interface)} (MuJoCo's physics ignores them).")
     w("-->")
     w(f'<mujoco model="{name}">')
     w('  <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>')
@@ -135,6 +159,10 @@ def mjcf(name: str) -> str:
     w("  </option>")
     w("  <custom>")
     w(f'    <numeric name="{VELOCITY_LIMIT_NUMERIC}" data="{vec(velocity)}"/>')
+    for numeric, data in interface.items():
+        w(f'    <numeric name="{numeric}" data="{data}"/>')
+    if interface:
+        w(f'    <text name="{INTERFACE_SOURCE_TEXT}" data="{src.interface.source}"/>')
     w(f'    <text name="{URDF_TEXT}" data="{src.urdf}"/>')
     if src.fixed_joints:
         w(f'    <text name="{FIXED_JOINTS_TEXT}" data="{" ".join(src.fixed_joints)}"/>')

@@ -236,9 +236,9 @@ def test_ranking_rule_on_a_hand_made_table():
 def test_lost_paths_rank_by_e_max_and_best_values_skip_them():
     from atls.bench.leaderboard import best_values
 
-    lost_fast = {"tier": 2, "t_complete": 1.0, "e_max": 0.5, "scaler": "a"}
-    lost_slow = {"tier": 2, "t_complete": 3.0, "e_max": 0.1, "scaler": "b"}
-    clean = {"tier": 0, "t_complete": 2.0, "e_max": 0.001, "scaler": "c", "t_over_toppra": 1.1}
+    lost_fast = {"tier": rules.LOST, "t_complete": 1.0, "e_max": 0.5, "scaler": "a"}
+    lost_slow = {"tier": rules.LOST, "t_complete": 3.0, "e_max": 0.1, "scaler": "b"}
+    clean = {"tier": rules.CLEAN, "t_complete": 2.0, "e_max": 0.001, "scaler": "c", "t_over_toppra": 1.1}
     keys = [rules.rank_key(e) for e in (lost_fast, lost_slow, clean)]
     assert rules.competition_ranks(keys) == [3, 2, 1]
     assert best_values([lost_fast, lost_slow, clean])["t_complete"] == 2.0  # among those that held the path
@@ -252,7 +252,7 @@ def test_judge_tolerances():
     assert rules.judge({**ok, "e_max": 0.02}, 0.01)["verdict"] == "path lost"
     assert rules.judge({**ok, "t_complete": None}, 0.01)["verdict"] == "path lost"
     assert rules.judge({**ok, "status": "failed"}, 0.01)["verdict"] == "failed"
-    assert rules.judge(None, 0.01)["tier"] == 3
+    assert rules.judge(None, 0.01)["tier"] == rules.FAILED
 
 
 def test_torque_crossing_is_relative_to_each_bound():
@@ -325,7 +325,7 @@ def test_leaderboard_numbers_are_the_tables(bench):
     # the plugin scaler ran on the URDF arm like a built-in
     slow = next(e for x in doc["experiments"] if x["name"] == "my_arm" for e in x["entries"]
                 if e["scaler"] == "bench_plugin:Slowdown")
-    assert slow["verdict"] in rules.TIERS[:3] and slow["e_max"] > 0
+    assert slow["verdict"] in rules.TIERS[:rules.FAILED] and slow["e_max"] > 0
     import pandas as pd
 
     frame = pd.read_parquet(bench["folder"] / "leaderboard.parquet")

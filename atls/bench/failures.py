@@ -2,9 +2,10 @@
 
 ``explain(entry, nominal, noisy, info)`` turns the noise-free run's row (where and by
 how much ``xdot^+`` was left, where the torque command crossed its bound, the empty
-acceleration ranges met, the completion) and the noisy runs' rows into sentences such
-as "left the velocity bound xdot+(x) for 1.04 s, first at t = 0.61 s (x = 1.22 rad);
-worst by 23 % (0.121 rad/s over it) at t = 0.83 s (x = 1.9 rad)".  A clean run gives none.
+acceleration ranges met, the completion, the samples a real controller would reject) and the
+noisy runs' rows into sentences such as "left the velocity bound xdot+(x) for 1.04 s, first at
+t = 0.61 s (x = 1.22 rad); worst by 23 % (0.121 rad/s over it) at t = 0.83 s (x = 1.9 rad)".
+A clean run gives none.
 """
 
 from __future__ import annotations
@@ -54,6 +55,21 @@ def _torque(row: dict, info) -> str:
     return text
 
 
+_INTERFACE_PARTS = (("tau_rate", "the torque rate"), ("jerk", "the reference jerk"),
+                    ("accel", "the reference acceleration"))
+
+
+def _interface(row: dict) -> str:
+    """The samples a real controller would reject, and by how much each limit was passed."""
+    parts = []
+    for key, what in _INTERFACE_PARTS:
+        count, ratio = rules.num(row.get(f"{key}_rejected")) or 0, rules.num(row.get(f"{key}_max_ratio"))
+        if count > 0 and ratio is not None:
+            parts.append(f"{what} in {int(count)} (up to {ratio:.3g} times its limit)")
+    return (f"a real controller would reject {int(rules.num(row.get('interface_rejected')) or 0)} samples, beyond "
+            f"the robot's interface limits by more than {rules.INTERFACE_TOL:.0%}: " + ", ".join(parts))
+
+
 def _infeasible(row: dict) -> str | None:
     s = rules.num(row.get("infeasible_s")) or 0.0
     if s <= 0:
@@ -82,7 +98,7 @@ def _noisy(entry: dict, noisy: list[dict], info) -> list[str]:
     if bad:
         out.append(f"{len(bad)} of {len(noisy)} noisy runs failed: {bad[0].get('error')}")
     worst = rules.num(entry.get("e_max_worst"))
-    if noisy and entry["tier"] < 2 and worst is not None and worst > info.threshold:
+    if noisy and entry["tier"] < rules.LOST and worst is not None and worst > info.threshold:
         q = info.units["q"]
         out.append(f"with noise the worst e_max over {len(noisy) - len(bad)} seeds, {worst:.3g} {q}, is above the "
                    f"path-lost threshold {info.threshold:.3g} {q}")
@@ -96,5 +112,6 @@ def explain(entry: dict[str, Any], nominal: dict | None, noisy: list[dict], info
     if nominal.get("status") != "ok":
         return [f"the noise-free run failed: {nominal.get('error')}"] + _noisy(entry, noisy, info)
     out = [_lost(entry, info), entry["velocity_left"] and _velocity(nominal, info.units["x"]),
-           entry["torque_crossed"] and _torque(nominal, info), _infeasible(nominal)]
+           entry["torque_crossed"] and _torque(nominal, info),
+           entry.get("interface_crossed") and _interface(nominal), _infeasible(nominal)]
     return [s for s in out if s] + _noisy(entry, noisy, info)

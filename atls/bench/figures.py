@@ -30,7 +30,7 @@ __all__ = ["small_multiples", "scatter", "scaler_color", "DPI"]
 
 DPI = 90
 _JOINT_COLORS = ("0.15", "#8c564b", "0.55", "#bcbd22", "0.35", "#c49c94", "0.7")
-_MARKERS = {0: "o", 1: "^", 2: "X", 3: "s"}
+_MARKERS = {rules.CLEAN: "o", rules.INTERFACE: "D", rules.CROSSED: "^", rules.LOST: "X", rules.FAILED: "s"}
 
 
 def scaler_color(i: int) -> str:

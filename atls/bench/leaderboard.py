@@ -47,6 +47,8 @@ class ExperimentInfo:
     reproduced: bool | None = None
     """Whether the figures' re-runs gave the table's figures exactly (``None``: not re-run)."""
     mismatches: list[str] = field(default_factory=list)
+    interface_source: str | None = None
+    """Where the robot's interface limits come from (``None``: it declares none)."""
 
     @property
     def threshold(self) -> float:
@@ -58,7 +60,7 @@ class ExperimentInfo:
                 "config_hash": self.config_hash, "units": dict(self.units), "path_size": self.path_size,
                 "path_lost_threshold": self.threshold, "noise": self.noise, "duration": self.duration,
                 "r_t_end": self.r_t_end, "recording": self.rrd, "reproduced": self.reproduced,
-                "mismatches": list(self.mismatches)}
+                "mismatches": list(self.mismatches), "interface_source": self.interface_source}
 
 
 COLUMNS: tuple[tuple[str, str, str], ...] = (
@@ -76,6 +78,10 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("torque_excess_rel", "1", "the same relative to the bound"),
     ("velocity_ref_excess", "qdot", "largest excess of the reference joint velocity over (7)"),
     ("velocity_bound_left_worst_rel", "1", "largest excess of xdot over xdot+(x), relative"),
+    ("tau_rate_max_ratio", "1", "largest rate of the applied torque over the robot's interface limit"),
+    ("jerk_max_ratio", "1", "largest reference joint jerk over the robot's interface limit"),
+    ("interface_rejected", "", "samples a real controller would reject (torque rate, jerk or acceleration "
+                               "beyond its interface limit)"),
     ("compute_us_median", "us", "median compute time of one sample() call"),
     ("failed_runs", "", "runs of this scaler that failed (noise-free and noisy)"),
 )
@@ -85,7 +91,8 @@ smaller is better for each."""
 _NOMINAL = ("e_max", "e_max_measured", "t_complete", "delay", "torque_saturation_s", "velocity_saturation_s",
             "torque_excess", "torque_excess_rel", "velocity_ref_excess", "velocity_bound_left_s",
             "velocity_bound_left_worst_rel", "compute_us_median", "compute_us_p99", "precompute_s", "torque_cross_s",
-            "infeasible_s", "lag_at_r_end")
+            "infeasible_s", "lag_at_r_end", "tau_rate_peak", "jerk_peak", "tau_rate_max_ratio", "tau_rate_rejected",
+            "jerk_max_ratio", "jerk_rejected", "accel_max_ratio", "accel_rejected", "interface_rejected")
 
 
 def _over_seeds(values: list[float]) -> tuple[float | None, float | None]:
@@ -112,7 +119,7 @@ def _entry(experiment: str, scaler: str, nominal: dict | None, noisy: list[dict]
 
 def _rank_experiment(entries: list[dict[str, Any]]) -> None:
     """Set ``t_over_toppra`` and ``rank`` of one experiment's entries."""
-    ref = next((e for e in entries if e["scaler"] == "toppra" and e["tier"] < 3 and e["t_complete"]), None)
+    ref = next((e for e in entries if e["scaler"] == "toppra" and e["tier"] < rules.FAILED and e["t_complete"]), None)
     for e in entries:
         t = e["t_complete"]
         e["t_over_toppra"] = t / ref["t_complete"] if ref is not None and t is not None else None
@@ -123,7 +130,7 @@ def _rank_experiment(entries: list[dict[str, Any]]) -> None:
 def best_pool(entries: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """The entries of one experiment whose values compete for the best: those that held the path
     (all that ran, where none did)."""
-    return [e for e in entries if e["tier"] < 2] or [e for e in entries if e["tier"] < 3]
+    return [e for e in entries if e["tier"] < rules.LOST] or [e for e in entries if e["tier"] < rules.FAILED]
 
 
 def contends(entry: dict[str, Any], name: str) -> bool:
@@ -191,8 +198,9 @@ class Leaderboard:
         return json_safe({
             **self.header, "suite": self.suite, "description": self.description, "scalers": self.scalers,
             "rule": rules.RULE, "path_lost": rules.PATH_LOST_RULE,
+            "interface": rules.INTERFACE_RULE,
             "tolerances": {"torque_cross_rel": rules.TORQUE_CROSS_TOL, "velocity_leave_rel": rules.VELOCITY_LEAVE_TOL,
-                           "path_lost_fraction": rules.PATH_LOST_FRACTION},
+                           "interface_rel": rules.INTERFACE_TOL, "path_lost_fraction": rules.PATH_LOST_FRACTION},
             "columns": [{"name": n, "unit": u, "meaning": m} for n, u, m in COLUMNS],
             "ranking": self.ranking,
             "experiments": [{**x.as_dict(), "entries": self.experiment(x.name)} for x in self.experiments],

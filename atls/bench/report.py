@@ -2,8 +2,10 @@
 
 ``render_report(leaderboard, figures, meta)`` gives the page's text: the suite, what
 produced it (versions, config hashes, the machine's load), the suite's ranking
-(``<table id="leaderboard">``), the rule, then per experiment its leaderboard with the
-best value of each column in bold, the failures in words, the small-multiples figure,
+(``<table id="leaderboard">``, with a note on the experiments whose robot declares interface
+limits, which the tier "interface limit crossed" re-ranks), the rule, then per experiment its
+leaderboard (the interface check's torque-rate and jerk ratios and rejected samples among its
+columns) with the best value of each column in bold, the failures in words, the small-multiples figure,
 the e_max scatter and a relative link to its Rerun recording.  No script, no request
 outside the file: it opens from a disk or a mail attachment as it is.
 """
@@ -29,11 +31,12 @@ h3{font-size:15px;margin:16px 0 4px}
 .meta{color:#4a5263;font-size:13px}.note{color:#4a5263;font-size:12.5px;max-width:1100px}
 table{border-collapse:collapse;margin:6px 0 10px;font-size:12px}
 th,td{border:1px solid #d9dee7;padding:2px 4px;text-align:right;white-space:nowrap}
-span.m1{color:#9a5b00}span.m2,span.m3{color:#b3261e}
+span.m1{color:#6a3d9a}span.m2{color:#9a5b00}span.m3,span.m4{color:#b3261e}
 .scroll{overflow-x:auto;max-width:100%}
 th{background:#f1f4f9;font-weight:600;vertical-align:bottom}
 td.l,th.l{text-align:left}
-tr.clean td.v{color:#17663a;font-weight:600}tr.crossed td.v{color:#9a5b00;font-weight:600}
+tr.clean td.v{color:#17663a;font-weight:600}tr.interface td.v{color:#6a3d9a;font-weight:600}
+tr.crossed td.v{color:#9a5b00;font-weight:600}
 tr.lost td.v,tr.failed td.v{color:#b3261e;font-weight:600}
 b.best{color:#0b4fb3}
 table#leaderboard{font-size:14px}table#leaderboard td.rank{font-weight:700}
@@ -69,7 +72,16 @@ def _img(png: bytes, cls: str, alt: str) -> str:
     return f'<img class="{cls}" alt="{_e(alt)}" src="data:image/png;base64,{base64.b64encode(png).decode()}">'
 
 
-_ROW_CLASS = {0: "clean", 1: "crossed", 2: "lost", 3: "failed"}
+_ROW_CLASS = {rules.CLEAN: "clean", rules.INTERFACE: "interface", rules.CROSSED: "crossed", rules.LOST: "lost",
+              rules.FAILED: "failed"}
+
+_MARKS = {rules.CLEAN: "", rules.INTERFACE: "◆", rules.CROSSED: "▲", rules.LOST: "✕", rules.FAILED: "!"}
+"""The ranking table's mark of each tier."""
+
+
+def _declares_interface(e: dict) -> bool:
+    """Whether the entry's robot declares an interface limit (some ratio to one exists)."""
+    return any(e.get(k) is not None for k in ("tau_rate_max_ratio", "jerk_max_ratio", "accel_max_ratio"))
 
 
 def _board(info: ExperimentInfo, entries: Sequence[dict]) -> str:
@@ -79,7 +91,8 @@ def _board(info: ExperimentInfo, entries: Sequence[dict]) -> str:
     head = ("rank", "scaler", "verdict", f"e_max<br>[{u['q']}]", f"e_max, seeds<br>median / worst [{u['q']}]",
             f"e_max meas., seeds<br>median / worst [{u['q']}]", "t / t<sub>TOPP-RA</sub>",
             "t<sub>complete</sub><br>[s]", "delay<br>[s]", "τ sat<br>[s]", "q̇ sat<br>[s]", f"τ excess<br>[{u['tau']}] (rel.)",
-            f"q̇<sub>d</sub> excess<br>[{u['qdot']}]", "ẋ over ẋ⁺<br>(rel.)", "µs /<br>cycle", "failed<br>runs")
+            f"q̇<sub>d</sub> excess<br>[{u['qdot']}]", "ẋ over ẋ⁺<br>(rel.)", "τ̇ /<br>limit", "jerk /<br>limit",
+            "rejected<br>samples", "µs /<br>cycle", "failed<br>runs")
     out = ['<div class="scroll"><table class="board" id="board-' + _e(info.name) + '"><tr>'
            + "".join(f'<th class="{"l" if i in (1, 2) else ""}">{h}</th>' for i, h in enumerate(head)) + "</tr>"]
     for e in entries:
@@ -89,7 +102,9 @@ def _board(info: ExperimentInfo, entries: Sequence[dict]) -> str:
                  f"{c('e_max_measured_median')} / {c('e_max_measured_worst')}", c("t_over_toppra", ".3f"),
                  c("t_complete", ".3f"), c("delay", ".3f"), c("torque_saturation_s"), c("velocity_saturation_s"),
                  f"{c('torque_excess')} ({c('torque_excess_rel')})", c("velocity_ref_excess"),
-                 c("velocity_bound_left_worst_rel"), c("compute_us_median", ".1f"), c("failed_runs", "d")]
+                 c("velocity_bound_left_worst_rel"), c("tau_rate_max_ratio"), c("jerk_max_ratio"),
+                 c("interface_rejected", ".0f") if _declares_interface(e) else _fmt(None),
+                 c("compute_us_median", ".1f"), c("failed_runs", "d")]
         klass = {1: ' class="l"', 2: ' class="l v"'}
         out.append(f'<tr class="{_ROW_CLASS[e["tier"]]}">'
                    + "".join(f"<td{klass.get(i, '')}>{x}</td>" for i, x in enumerate(cells)) + "</tr>")
@@ -131,10 +146,26 @@ def _ranking(lb: Leaderboard) -> str:
         for n in names:
             e = verdict.get((n, r["scaler"]))
             tip = f' title="{_e(e["verdict"])}"' if e else ""
-            mark = f' <span class="m{e["tier"]}">{" ▲✕!"[e["tier"]]}</span>' if e and e["tier"] else ""
+            mark = f' <span class="m{e["tier"]}">{_MARKS[e["tier"]]}</span>' if e and e["tier"] else ""
             cells.append(f"<td{tip}>{r['ranks'][n]}{mark}</td>")
         rows.append("<tr>" + "".join(cells) + "</tr>")
-    return '<table id="leaderboard">' + "\n".join(rows) + "</table>"
+    return '<table id="leaderboard">' + "\n".join(rows) + "</table>" + _interface_note(lb)
+
+
+def _interface_note(lb: Leaderboard) -> str:
+    """Beside the ranking: which experiments' robots declare interface limits, and that the tier
+    "interface limit crossed" re-ranks them (on purpose: what a real controller would reject counts)."""
+    declared = [x for x in lb.experiments if x.interface_source]
+    if not declared:
+        return ""
+    where = "; ".join(f"{_e(x.name)} ({_e(x.interface_source)})" for x in declared)
+    crossed = sorted({e["scaler"] for e in lb.entries if e["tier"] == rules.INTERFACE})
+    who = (f" Here {', '.join(_e(s) for s in crossed)} land{'s' if len(crossed) == 1 else ''} in it."
+           if crossed else "")
+    return (f'<p class="note"><b>Interface limits</b> are declared in: {where}. The tier “interface limit '
+            "crossed” (◆, between clean and bound crossed) re-ranks these experiments on purpose: a scaler whose "
+            "samples a real arm's controller would reject is no longer clean there, whatever it was before the "
+            f"check came.{who}</p>")
 
 
 def _provenance(lb: Leaderboard, meta: dict[str, Any]) -> str:
@@ -154,9 +185,10 @@ def _separation(lb: Leaderboard) -> str:
     """What this bench's runs say about the path-lost threshold: the largest e_max over the path's size
     among the runs that held the path, the smallest among those that lost it (completed runs)."""
     size = {x.name: x.path_size for x in lb.experiments}
-    held = [(e["e_max"] / size[e["experiment"]], e) for e in lb.entries if e["tier"] < 2 and e["e_max"] is not None]
+    held = [(e["e_max"] / size[e["experiment"]], e) for e in lb.entries
+            if e["tier"] < rules.LOST and e["e_max"] is not None]
     lost = [(e["e_max"] / size[e["experiment"]], e) for e in lb.entries
-            if e["tier"] == 2 and e["completed"] and e["e_max"] is not None]
+            if e["tier"] == rules.LOST and e["completed"] and e["e_max"] is not None]
     parts = []
     if held:
         r, e = max(held, key=lambda t: t[0])
@@ -172,16 +204,21 @@ def _rule(lb: Leaderboard) -> str:
     return (f'<h2>How to read it</h2><p class="note"><b>Ranking.</b> {_e(rules.RULE)}</p>'
             f'<p class="note"><b>Path lost.</b> {_e(rules.PATH_LOST_RULE[0].upper() + rules.PATH_LOST_RULE[1:])}.'
             f"{_e(_separation(lb))}</p>"
+            f'<p class="note"><b>Interface limits.</b> '
+            f"{_e(rules.INTERFACE_RULE[0].upper() + rules.INTERFACE_RULE[1:])}.</p>"
             '<p class="note"><b>Columns.</b> e_max is the largest ‖q<sub>d</sub> − q‖ in the robot\'s joint unit '
             "(against the true q, or the measured q with its noise); the columns without “seeds” are the "
             "noise-free run's; τ excess is the largest excess of the unsaturated torque command (8) over its bound "
             "(6); q̇<sub>d</sub> excess that of the reference joint velocity Γ′(x) ẋ over (7); “ẋ over ẋ⁺” the "
-            "largest excess of the path velocity over its bound (15), relative; µs / cycle the median time of one "
-            "scaler <code>sample()</code> call. Smaller is better in every column; the best value of each column "
-            "among the scalers that held the path in an experiment is in <b class=\"best\">bold blue</b> "
+            "largest excess of the path velocity over its bound (15), relative; τ̇ / limit and jerk / limit the "
+            "largest rate of the applied torque and of the reference acceleration over the robot's interface limit, "
+            "and rejected samples those a real controller would reject (“–” where the robot declares no interface "
+            "limit); µs / cycle the median time of one scaler <code>sample()</code> call. Smaller is better in every "
+            "column; the best value of each column among the scalers that held the path in an experiment is in <b class=\"best\">bold blue</b> "
             "(TOPP-RA's ratio to itself left out); “–”: no such figure (no noisy run, the path not completed). "
-            "In the ranking table ▲ marks a bound crossed, ✕ the path lost, ! a failed run. TOPP-RA "
-            "plans offline over the whole path: it is the reference of the completion-time ratio.</p>")
+            "In the ranking table ◆ marks an interface limit crossed, ▲ a bound crossed, ✕ the path lost, ! a "
+            "failed run. TOPP-RA plans offline over the whole path: it is the reference of the completion-time "
+            "ratio.</p>")
 
 
 def render_report(lb: Leaderboard, figures: dict[str, tuple[bytes, bytes]], meta: dict[str, Any]) -> str:

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from atls.bench import figures as bench_figures
+from atls.bench import figures as bench_figures, rules
 from atls.bench.leaderboard import ExperimentInfo, Leaderboard, build_leaderboard
 from atls.bench.outputs import open_table, output_names, write_report_files
 from atls.bench.plan import Plan, plan as make_plan
@@ -85,7 +85,14 @@ def _info(plan: Plan, prepared, name: str, rerun: Replay, recording: bool) -> Ex
     return ExperimentInfo(name, e.description, str(e.source), sweep.config_hash,
                           {"q": u.q, "qdot": u.qdot, "tau": u.tau, "x": u.x}, path_size(prepared.path), noise,
                           e.duration, prepared.timelaw.t_end, f"{name}.rrd" if recording and rerun.results else None,
-                          rerun.reproduced, list(rerun.mismatches))
+                          rerun.reproduced, list(rerun.mismatches), _interface_source(prepared.robot.limits))
+
+
+def _interface_source(limits) -> str | None:
+    """Where the robot's interface limits come from, ``None`` where it declares none."""
+    if not limits.interface() and limits.tool_speed_max is None:
+        return None
+    return limits.interface_source or "source not named"
 
 
 def _figures(lb: Leaderboard, reruns: dict[str, Replay], prepared: dict) -> dict[str, tuple[bytes, bytes]]:
@@ -196,9 +203,15 @@ def format_ranking(lb: Leaderboard) -> str:
     """The suite's ranking as the command prints it: one line per scaler, its rank per experiment."""
     names = [x.name for x in lb.experiments]
     tier = {(e["experiment"], e["scaler"]): e["tier"] for e in lb.entries}
-    mark = {0: "", 1: " ^", 2: " x", 3: " !"}
+    mark = {rules.CLEAN: "", rules.INTERFACE: " ~", rules.CROSSED: " ^", rules.LOST: " x", rules.FAILED: " !"}
     lines = [(str(r["rank"]), r["scaler"], f"{r['mean_rank']:.2f}", f"{r['clean']}/{r['experiments']}",
-              *(f"{r['ranks'][n]}{mark[tier.get((n, r['scaler']), 3)]}" for n in names)) for r in lb.ranking]
+              *(f"{r['ranks'][n]}{mark[tier.get((n, r['scaler']), rules.FAILED)]}" for n in names)) for r in lb.ranking]
     table = render(f"bench {lb.suite}: ranking over {len(names)} experiments", ("rank", "scaler", "mean rank",
                    "clean", *names), lines, left=2)
-    return table + "\n  rank per experiment; ^ a bound crossed, x the path lost, ! a failed run (report.html says where)"
+    legend = ("\n  rank per experiment; ~ an interface limit crossed (samples a real controller would reject), "
+              "^ a bound crossed, x the path lost, ! a failed run (report.html says where)")
+    declared = [x.name for x in lb.experiments if x.interface_source]
+    if declared:  # the tier re-ranks these experiments: say so where the ranking is shown
+        legend += (f"\n  interface limits are declared in {', '.join(declared)}: there a scaler whose samples a real "
+                   "controller would reject ranks below the clean ones (~)")
+    return table + legend

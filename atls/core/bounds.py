@@ -18,7 +18,8 @@ from atls.core.filter import Bounds
 from atls.core.paths import GeometricPath
 
 __all__ = ["CTTerms", "KBE", "Constraint", "ConstraintInput", "JointTorque", "JointVelocity", "Evaluator",
-           "ReferenceEvaluator", "intersect", "shrunk_torque_range", "acceleration_bounds", "velocity_bound",
+           "ReferenceEvaluator", "intersect", "lower_bound", "upper_bound", "shrunk_torque_range",
+           "acceleration_bounds", "velocity_bound",
            "velocity_bound_along"]
 
 _INF = math.inf
@@ -179,12 +180,12 @@ class JointVelocity:
         return -_INF, _INF, velocity_bound(given.g[1].tolist(), self.qdot_min, self.qdot_max)
 
 
-def _lower(a: float, b: float) -> float:
+def lower_bound(a: float, b: float) -> float:
     """The larger lower bound, NaN kept (an unknown bound stays unknown)."""
     return a if a != a or a >= b else b
 
 
-def _upper(a: float, b: float) -> float:
+def upper_bound(a: float, b: float) -> float:
     """The smaller upper bound, NaN kept."""
     return a if a != a or a <= b else b
 
@@ -198,7 +199,7 @@ def intersect(parts: list[tuple[float, float, float]]) -> Bounds:
     ``(max U^-, min U^+, 0.0, min xdot^+)``."""
     u_min, u_max, v_max = parts[0]
     for lo, hi, v in parts[1:]:
-        u_min, u_max, v_max = _lower(u_min, lo), _upper(u_max, hi), _upper(v_max, v)
+        u_min, u_max, v_max = lower_bound(u_min, lo), upper_bound(u_max, hi), upper_bound(v_max, v)
     return Bounds(u_min, u_max, 0.0, v_max)
 
 
@@ -263,7 +264,7 @@ class ReferenceEvaluator:
         u_min, u_max, v_max = self._first.bounds(self)  # intersect(), inline: this runs once a sample
         for c in self._others:
             lo, hi, w = c.bounds(self)
-            u_min, u_max, v_max = _lower(u_min, lo), _upper(u_max, hi), _upper(v_max, w)
+            u_min, u_max, v_max = lower_bound(u_min, lo), upper_bound(u_max, hi), upper_bound(v_max, w)
         return Bounds(u_min, u_max, 0.0, v_max)
 
 

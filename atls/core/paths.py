@@ -3,6 +3,11 @@
 A path writes ``Gamma(x)``, ``Gamma'(x)``, ``Gamma''(x)`` into one preallocated
 ``(3, n)`` array, so that the control loop makes no temporaries; eqs. (3)-(4)
 then give ``qdot_d = Gamma' xdot`` and ``qddot_d = Gamma'' xdot^2 + Gamma' xddot``.
+
+Third-order scaling (the path jerk as input) also needs ``Gamma'''``, for the joint jerk
+``qdddot_d = Gamma' xdddot + 3 Gamma'' xdot xddot + Gamma''' xdot^3``: a path kind declares how far
+it goes in ``derivatives`` (2 when absent) and, from 3, writes the four rows with ``evaluate3``
+(:class:`GeometricPath3`); :func:`require_derivatives` refuses a path that stops short, naming its kind.
 """
 
 from __future__ import annotations
@@ -14,14 +19,19 @@ from typing import Any, Protocol, Sequence
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from atls.core.errors import ParamError
+from atls.core.errors import AtlsError, ParamError
 from atls.core.registry import Registry
 
-__all__ = ["GeometricPath", "Path", "Ellipse", "JointSpline", "joint_reference", "points_along", "KINDS"]
+__all__ = ["GeometricPath", "GeometricPath3", "Path", "Ellipse", "JointSpline", "joint_reference", "points_along",
+           "KINDS", "MissingDerivatives", "derivatives_of", "require_derivatives"]
 
 
 class GeometricPath(Protocol):
-    """``Gamma: [x_start, x_end] -> R^n`` (a geometric path; not a file path)."""
+    """``Gamma: [x_start, x_end] -> R^n`` (a geometric path; not a file path).
+
+    A kind may declare ``derivatives: int``, the highest derivative of ``Gamma`` it provides (2 when
+    the attribute is absent: ``evaluate``'s rows); one that declares 3 is a :class:`GeometricPath3`
+    and has ``evaluate3`` too (:func:`derivatives_of`, :func:`require_derivatives`)."""
 
     n: int
     x_start: float
@@ -32,6 +42,54 @@ class GeometricPath(Protocol):
         ...
 
 
+class GeometricPath3(GeometricPath, Protocol):
+    """A path that provides ``Gamma'''`` too (``derivatives >= 3``), for the joint jerk of
+    third-order scaling."""
+
+    derivatives: int
+
+    def evaluate3(self, x: float, out: np.ndarray) -> np.ndarray:
+        """Write ``[Gamma(x), Gamma'(x), Gamma''(x), Gamma'''(x)]`` into ``out`` (shape ``(4, n)``) and return
+        it; the first three rows are :meth:`evaluate`'s, bit for bit."""
+        ...
+
+
+def _primes(order: int) -> str:
+    """``Gamma`` with ``order`` primes: the name of the derivative ``order``."""
+    return "Gamma" + "'" * order
+
+
+class MissingDerivatives(AtlsError, ValueError):
+    """A path kind that does not provide a derivative of ``Gamma`` its use needs: ``kind`` names the kind,
+    ``provides`` is its highest derivative, ``needs`` the one asked for (an atls error: the command
+    prints it, exit 2)."""
+
+    def __init__(self, kind: str, provides: int, needs: int, needed_by: str) -> None:
+        self.kind, self.provides, self.needs = kind, provides, needs
+        super().__init__(f"path kind {kind!r} provides derivatives up to {provides}; {needed_by} needs "
+                         f"{_primes(needs)} (a kind declares `derivatives = {needs}` and an `evaluate{needs}(x, out)` "
+                         f"writing [Gamma, ..., {_primes(needs)}] into out of shape ({needs + 1}, n))")
+
+
+def derivatives_of(path: GeometricPath) -> int:
+    """The highest derivative of ``Gamma`` that ``path`` provides: its ``derivatives`` attribute, 2 when it
+    declares none (``evaluate``'s ``Gamma``, ``Gamma'``, ``Gamma''``)."""
+    return int(getattr(path, "derivatives", 2))
+
+
+def require_derivatives(path: GeometricPath, order: int, kind_name: str | None = None,
+                        needed_by: str = "its use") -> None:
+    """Refuse a ``path`` that does not provide ``Gamma`` up to the derivative ``order`` (2 or 3) with a
+    :class:`MissingDerivatives` naming the path kind ``kind_name`` (the name a config gives it; the
+    path's class name when ``None``) and ``needed_by`` (who needs it: ``"the scaler 'atls3'"``).
+    A kind that declares 3 without an ``evaluate3`` provides 2."""
+    have = derivatives_of(path)
+    if have >= 3 and not callable(getattr(path, "evaluate3", None)):
+        have = 2
+    if have < order:
+        raise MissingDerivatives(kind_name or type(path).__name__, have, order, needed_by)
+
+
 Path = GeometricPath
 """Deprecated alias of :class:`GeometricPath` (it shadowed :class:`pathlib.Path`); kept for one release."""
 
@@ -39,15 +97,17 @@ Path = GeometricPath
 class Ellipse:
     """``Gamma(x) = c + a cos x + b sin x``: an ellipse in the joint space of n joints.
 
-    ``Gamma' = -a sin x + b cos x``, ``Gamma'' = -a cos x - b sin x``.  The
-    paper's path (Sec. IV) is ``c = [0.4, 0]``, ``a = [-0.4, 0]``, ``b = [0, 0.8]``
-    on ``x in [0, 2 pi]``.  The formula holds for every x: a scaler that
-    overshoots ``x_end`` while braking (the filter cannot go back, ``xdot >= 0``)
-    keeps the robot on the ellipse.
+    ``Gamma' = -a sin x + b cos x``, ``Gamma'' = -a cos x - b sin x``,
+    ``Gamma''' = a sin x - b cos x = -Gamma'``.  The paper's path (Sec. IV) is
+    ``c = [0.4, 0]``, ``a = [-0.4, 0]``, ``b = [0, 0.8]`` on ``x in [0, 2 pi]``.
+    The formula holds for every x: a scaler that overshoots ``x_end`` while braking
+    (the filter cannot go back, ``xdot >= 0``) keeps the robot on the ellipse.
     """
 
     unit = "rad"
     """x is an angle."""
+    derivatives = 3
+    """``Gamma'''`` too (:meth:`evaluate3`)."""
 
     def __init__(self, center: Sequence[float], cos: Sequence[float], sin: Sequence[float], x_start: float = 0.0,
                  x_end: float = 2 * math.pi) -> None:
@@ -80,6 +140,13 @@ class Ellipse:
         w[2, 1] = -cx
         w[2, 2] = -sx
         return np.matmul(w, self._m, out=out)
+
+    def evaluate3(self, x: float, out: np.ndarray) -> np.ndarray:
+        """Write ``[Gamma(x), Gamma'(x), Gamma''(x), Gamma'''(x)]`` at the angle ``x`` [rad] into ``out`` (shape
+        ``(4, n)``) and return it: :meth:`evaluate`'s rows (the same bits), then ``Gamma''' = -Gamma'``."""
+        self.evaluate(x, out[:3])
+        np.negative(out[1], out=out[3])
+        return out
 
 
 def vector(name: str, v: Any) -> np.ndarray:
@@ -140,8 +207,12 @@ class JointSpline:
     ``bc`` is the spline's end condition: ``"clamped"`` (``Gamma' = 0`` at both
     ends, so the path starts and ends at rest and ``xdot^+ = inf`` there),
     ``"natural"`` or ``"not-a-knot"``.  The piecewise cubic's own derivatives
-    are exact; past the ends it continues with its end polynomials.
+    are exact (``Gamma'''`` is piecewise constant: ``6 c_i``, c_i the cubic coefficient of piece i);
+    past the ends it continues with its end polynomials.
     """
+
+    derivatives = 3
+    """``Gamma'''`` too (:meth:`evaluate3`)."""
 
     def __init__(self, waypoints: Sequence[Sequence[float]], x_end: float = 1.0, bc: str = "clamped",
                  x_start: float = 0.0) -> None:
@@ -158,6 +229,7 @@ class JointSpline:
         sp = CubicSpline(self.knots, w, bc_type=bc, axis=0)
         # sp.c[j, i, :] multiplies (x - knot_i)^(3-j): keep per segment a (4, n) block
         self._c = np.ascontiguousarray(np.transpose(sp.c, (1, 0, 2)))
+        self._third = 6.0 * self._c[:, 0, :]  # Gamma''' of each piece, once: evaluate3 copies a row
         self._breaks = self.knots.tolist()
         self._w = np.zeros((3, 4))
         self._w[0, 3] = 1.0
@@ -179,6 +251,18 @@ class JointSpline:
         w[1, 1] = 2.0 * d
         w[2, 0] = 6.0 * d
         return np.matmul(w, self._c[i], out=out)
+
+    def evaluate3(self, x: float, out: np.ndarray) -> np.ndarray:
+        """Write ``[Gamma(x), Gamma'(x), Gamma''(x), Gamma'''(x)]`` at ``x`` [path units] into ``out`` (shape
+        ``(4, n)``) and return it: :meth:`evaluate`'s rows (the same bits), then the piece's constant
+        ``Gamma''' = 6 c_i`` (an end piece's past the ends)."""
+        self.evaluate(x, out[:3])
+        b = self._breaks
+        i = bisect.bisect_right(b, x) - 1  # the piece evaluate used
+        i = 0 if i < 0 else (len(b) - 2 if i > len(b) - 2 else i)
+        np.copyto(out[3], self._third[i])
+        return out
+
 
 
 def waypoint_matrix(waypoints: Any) -> np.ndarray:

@@ -94,7 +94,10 @@ def _section(section: str, read: Any, table: dict[str, Any]) -> dict[str, Any]:
 def robot(model: str, *, tau_max: Sequence[float] | None = None, tau_min: Sequence[float] | None = None,
           qdot_max: Sequence[float] | None = None, qdot_min: Sequence[float] | None = None,
           fixed_joints: Sequence[str] | None = None, tool_frame: str | None = None,
-          effort: Mapping[str, float] | None = None, velocity: Mapping[str, float] | None = None) -> RobotSpec:
+          effort: Mapping[str, float] | None = None, velocity: Mapping[str, float] | None = None,
+          qddot_max: float | Sequence[float] | str | None = None, qdddot_max: float | Sequence[float] | str | None = None,
+          tau_rate_max: float | Sequence[float] | str | None = None,
+          tool_speed_max: float | str | None = None) -> RobotSpec:
     """The robot of an experiment (the ``[robot]`` section).
 
     Args:
@@ -104,8 +107,12 @@ def robot(model: str, *, tau_max: Sequence[float] | None = None, tau_min: Sequen
             ``tau_min`` < 0 (default ``-tau_max``); ``None`` keeps the model's.
         qdot_max, qdot_min: joint velocity bounds, one per joint [rad/s or m/s], signs as the torques'.
         fixed_joints: a URDF model's joints welded at 0.
-        tool_frame: a URDF model's link of the tool frame.
+        tool_frame: the tool frame: a URDF model's link, or an MJCF model's body or site.
         effort, velocity: a URDF model's limits by joint name where it has none [N m; rad/s].
+        qddot_max, qdddot_max, tau_rate_max: a real arm's interface limits, symmetric, a number (every
+            joint) or one per joint [rad/s^2, rad/s^3, N m/s]; ``None`` keeps the model's (the built-in
+            ``panda`` carries Franka's), ``"none"`` drops it.
+        tool_speed_max: the tool frame's largest linear speed [m/s] (``"none"`` drops the model's).
 
     Returns:
         A :class:`RobotSpec` for :func:`experiment`.
@@ -114,7 +121,9 @@ def robot(model: str, *, tau_max: Sequence[float] | None = None, tau_min: Sequen
         ConfigError: naming the argument (``atls.api.robot: tau_max: every entry must be > 0``).
     """
     table = _given(model=model, tau_max=tau_max, tau_min=tau_min, qdot_max=qdot_max, qdot_min=qdot_min,
-                   fixed_joints=fixed_joints, tool_frame=tool_frame, effort=effort, velocity=velocity)
+                   fixed_joints=fixed_joints, tool_frame=tool_frame, effort=effort, velocity=velocity,
+                   qddot_max=qddot_max, qdddot_max=qdddot_max, tau_rate_max=tau_rate_max,
+                   tool_speed_max=tool_speed_max)
     if isinstance(model, str) and not Path(model).is_absolute() and Path(model).is_file():
         table["model"] = str(Path(model).resolve())  # relative to the caller, not to a config file
     return RobotSpec(_section("robot", config._robot, table))

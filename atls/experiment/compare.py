@@ -8,7 +8,9 @@ compute time of one ``scaler.sample`` call (measured around the call, not inside
 the scaler), the offline work done when the scaler is built (``precompute_s``),
 where and by how much the velocity bound (15) was left, the delay behind r, the
 time the acceleration went beyond the symmetric bound, and the completion time
-over TOPP-RA's.  A scaler may report figures of its own (``figures()``, e.g.
+over TOPP-RA's; the table adds the metrics' interface check (the largest torque rate and reference
+jerk over the robot's interface limits, the samples a real controller would reject).  A scaler may
+report figures of its own (``figures()``, e.g.
 TOPP-RA's optimal duration); they are added to its row.  A scaler that raises
 (when built or while running) is an entry with its error; the others still run.
 
@@ -35,7 +37,7 @@ from atls.core.bounds import velocity_bound_along
 from atls.core.errors import UsageError
 from atls.core.timelaws import TimeLawInverse
 from atls.experiment import interrupts
-from atls.experiment.metrics import COMPLETION_TOL
+from atls.experiment.metrics import COMPLETION_TOL, INTERFACE_TOL
 from atls.experiment.prepare import Prepared
 from atls.experiment.run import RunResult, check_samples, failure_text, run, run_warnings
 from atls.experiment.spec import RunSpec
@@ -44,7 +46,8 @@ from atls.experiment.tables import fmt, render
 
 __all__ = ["DEFAULT_SCALERS", "VELOCITY_LEAVE_TOL", "PeerFigures", "Entry", "Comparison", "compare", "timed_run",
            "compare_specs", "own_options", "parse_scalers", "check_scalers", "velocity_bound_left", "lag_figures",
-           "asymmetric_use", "format_compare_table", "TimedScaler", "warnings_of"]
+           "asymmetric_use", "format_compare_table", "interface_cells", "INTERFACE_LEGEND", "TimedScaler",
+           "warnings_of"]
 
 DEFAULT_SCALERS = ("none", "atls", "atls_lookahead", "symmetric", "dahl_nielsen", "ruckig", "toppra")
 
@@ -323,11 +326,26 @@ def warnings_of(comparison: "Comparison") -> list:
                                   e.figures.compute_us_median if e.figures is not None else None)]
 
 
+def interface_cells(row: dict) -> tuple[str, str, str]:
+    """The interface check of a row as cells: the torque-rate and jerk ratios to their limits and the
+    samples rejected (``-`` where the robot declares none of the limits)."""
+    declared = any(row.get(k) is not None for k in ("tau_rate_max_ratio", "jerk_max_ratio", "accel_max_ratio"))
+    return (fmt(row.get("tau_rate_max_ratio"), ".3g"), fmt(row.get("jerk_max_ratio"), ".3g"),
+            fmt(row.get("interface_rejected"), ".0f") if declared else "-")
+
+
+INTERFACE_LEGEND = ("tau rate/lim, jerk/lim: largest rate of the applied torque (gravity included) and of the "
+                    "reference acceleration over the robot's interface limit (-: none declared); rejected: samples "
+                    "a real controller would reject (a torque rate, jerk or acceleration beyond its limit by more "
+                    f"than {INTERFACE_TOL:.0%})")
+
+
 def format_compare_table(experiment: str, rows: list[dict], units=None) -> str:
     """The table ``atls compare`` prints: one line per scaler, in the robot's ``units`` (atls.experiment.units)."""
     q, qdot, tau = (units.q, units.qdot, units.tau) if units is not None else ("q", "q/s", "tau")
     head = ("scaler", f"e_max [{q}]", "t_complete [s]", "delay [s]", "t/t_toppra", "tau sat [s]",
-            "qdot sat [s]", f"tau excess [{tau}]", f"qdot_d excess [{qdot}]", "xdot>xdot+ (rel)", "us/cycle")
+            "qdot sat [s]", f"tau excess [{tau}]", f"qdot_d excess [{qdot}]", "xdot>xdot+ (rel)", "tau rate/lim",
+            "jerk/lim", "rejected", "us/cycle")
     lines = []
     for r in rows:
         if "error" in r:
@@ -338,12 +356,12 @@ def format_compare_table(experiment: str, rows: list[dict], units=None) -> str:
             fmt(r.get("t_complete_over_toppra"), ".3f"), fmt(r["torque_saturation_s"], ".3f"),
             fmt(r["velocity_saturation_s"], ".3f"), fmt(r.get("torque_excess"), ".3g"),
             fmt(r.get("velocity_ref_excess"), ".3g"), fmt(r.get("velocity_bound_left_worst_rel"), ".3g"),
-            fmt(r.get("compute_us_median"), ".1f"),
+            *interface_cells(r), fmt(r.get("compute_us_median"), ".1f"),
         ))
     out = [render(f"{experiment}: compare", head, lines, left=1),
            "  tau excess / qdot_d excess: largest excess of the unsaturated torque command (8) over (6) / of "
            "the reference joint velocity over (7); xdot>xdot+: largest excess of xdot over xdot+(x), relative; "
-           "us/cycle: median time of one sample() call"]
+           "us/cycle: median time of one sample() call", "  " + INTERFACE_LEGEND]
     notes = [f"{r['name']}: precomputed in {r['precompute_s']:.3f} s" for r in rows
              if r.get("precompute_s") is not None]
     if notes:

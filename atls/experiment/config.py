@@ -10,8 +10,9 @@ config raises :class:`ConfigError`, whose message names the file and the key
 
 Sections: ``[experiment]`` (name, description, duration, sample_time),
 ``[robot]`` (model: a built-in name, an MJCF or URDF file, or ``example-robot-data:<alias or
-path>``; optional limit overrides; for a URDF ``fixed_joints``, ``tool_frame``, ``effort``,
-``velocity``), ``[plant]`` (integrator,
+path>``; optional limit overrides; the interface limits ``qddot_max``, ``qdddot_max``,
+``tau_rate_max`` (a number for every joint, or a list of one per joint) and ``tool_speed_max``;
+``tool_frame``; for a URDF ``fixed_joints``, ``effort``, ``velocity``), ``[plant]`` (integrator,
 timestep, velocity_saturation), ``[controller]`` (kp, kv, torque_saturation),
 ``[path]``, ``[timelaw]``, one or more ``[[run]]`` tables (name, scaler,
 options, noise, mass_scale, friction_scale), and ``[sweep]`` (read by
@@ -50,9 +51,9 @@ from atls.core import paths, timelaws
 from atls.core.errors import ConfigError, ParamError
 from atls.core.registry import UnknownName
 from atls.experiment import builtins
-from atls.experiment.spec import (INTEGRATORS, MAX_MAGNITUDE, MAX_PHYSICS_STEPS, MAX_SAMPLES, MIN_SAMPLES,
-                                  NAME_PATTERN, SCALE_RANGE, SECTIONS, ConfigWarning, Experiment, KindSpec, RunSpec,
-                                  UrdfOptions)
+from atls.experiment.spec import (INTEGRATORS, INTERFACE_KEYS, MAX_MAGNITUDE, MAX_PHYSICS_STEPS, MAX_SAMPLES,
+                                  MIN_SAMPLES, NAME_PATTERN, SCALE_RANGE, SECTIONS, ConfigWarning, Experiment,
+                                  KindSpec, RunSpec, UrdfOptions)
 from atls.sim import robot_data
 from atls.sim.noise import NoiseSpec
 
@@ -373,8 +374,33 @@ def _urdf_options(rb: _Reader) -> UrdfOptions:
                        per_joint.get("velocity", ()))
 
 
-def _robot(file: Path, doc: dict) -> tuple[str, dict[str, tuple[float, ...]], UrdfOptions]:
-    """The model reference, the limit overrides (one number per joint) and a URDF model's own keys."""
+def _interface(rb: _Reader) -> dict[str, float | tuple[float, ...]]:
+    """The interface-limit keys given (:data:`~atls.experiment.spec.INTERFACE_KEYS`), each > 0: a
+    per-joint one a number (every joint) or a list of one per joint, ``tool_speed_max`` a number; or
+    ``"none"``: the model's limit of that name dropped."""
+    out: dict[str, float | tuple[float, ...]] = {}
+    for k in INTERFACE_KEYS:
+        if k not in rb.table:
+            continue
+        v = rb.table[k]
+        if v == "none":  # the model's limit dropped (panda_jerk: Franka's limits but the torque rate)
+            rb.used.add(k)
+            out[k] = "none"
+        elif isinstance(v, list) and k != "tool_speed_max":
+            out[k] = rb.get(k, "vector", positive=True)
+        elif isinstance(v, (int, float)) and not isinstance(v, bool):
+            out[k] = rb.get(k, "float", positive=True)
+        else:
+            wanted = ("a number [m/s]" if k == "tool_speed_max" else "a number (every joint) or a list of one per joint"
+                      ) + ', or "none" (no such limit, whatever the model declares)' 
+            raise rb.error(k, f"must be {wanted}, got {v!r}")
+    return out
+
+
+def _robot(file: Path, doc: dict) -> tuple[str, dict[str, tuple[float, ...]], UrdfOptions,
+                                          dict[str, float | tuple[float, ...]]]:
+    """The model reference, the limit overrides (one number per joint), a URDF model's own keys (and
+    the tool frame) and the interface-limit overrides."""
     rb = _section(file, doc, "robot")
     model = _model_ref(file, rb)
     limits: dict[str, tuple[float, ...]] = {}
@@ -388,11 +414,12 @@ def _robot(file: Path, doc: dict) -> tuple[str, dict[str, tuple[float, ...]], Ur
                 raise rb.error(k, f"every entry must be < 0, got {list(v)}")
             limits[k] = v
     urdf = _urdf_options(rb)
-    urdf_only = [k for k in ("fixed_joints", "tool_frame", "effort", "velocity") if k in rb.table]
+    urdf_only = [k for k in ("fixed_joints", "effort", "velocity") if k in rb.table]
     if urdf_only and not robot_data.is_urdf_reference(model):
         raise rb.error(urdf_only[0], f"applies to URDF models only; {rb.table['model']!r} is an MJCF model")
+    interface = _interface(rb)
     rb.done()
-    return model, limits, urdf
+    return model, limits, urdf, interface
 
 
 def _plant(file: Path, doc: dict) -> tuple[str | None, float | None, bool]:
@@ -452,7 +479,7 @@ def parse_experiment(file: Path | str, doc: dict) -> Experiment:
     if duration < MIN_SAMPLES * sample_time * (1 - 1e-9):
         raise ex.error("duration", f"{duration:g} s is less than {MIN_SAMPLES} samples of experiment.sample_time "
                        f"({sample_time:g} s): a run must cover at least {MIN_SAMPLES * sample_time:g} s")
-    model, limits, urdf = _robot(file, doc)
+    model, limits, urdf, interface = _robot(file, doc)
     integrator, timestep, velocity_saturation = _plant(file, doc)
     problem = physics_steps_problem(duration, timestep) if timestep is not None else None
     if problem:
@@ -465,7 +492,7 @@ def parse_experiment(file: Path | str, doc: dict) -> Experiment:
         duration=duration, sample_time=sample_time, model=model, limits=limits, integrator=integrator,
         timestep=timestep, velocity_saturation=velocity_saturation, kp=kp, kv=kv,
         torque_saturation=torque_saturation, path=path, timelaw=timelaw, runs=_runs(file, doc), raw=doc,
-        urdf=urdf,
+        urdf=urdf, interface=interface,
     )
 
 

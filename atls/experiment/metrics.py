@@ -1,8 +1,17 @@
-"""Figures of merit of one run, from its log: e_max, completion time, saturations, bound checks.
+"""Figures of merit of one run, from its log: e_max, completion time, saturations, bound checks,
+and the interface check: what a real arm's controller would reject.
 
 Units: joint quantities are in the robot's joint units (m for slides, rad for
 hinges; N or N m for torques), path quantities in path units (rad for the
 paper's ellipse), times in s.
+
+The interface check (:func:`interface_figures`) compares each sample's sent torque rate
+``(tau_k - tau_{k-1}) / T`` (the applied torque, gravity included: stricter than Franka's own
+check, whose commanded torque leaves gravity out), reference joint jerk
+``(qddot_d,k - qddot_d,k-1) / T`` (both from the second sample on) and reference joint acceleration
+``qddot_d,k`` with the robot's interface limits (:meth:`atls.core.dynamics.Limits.interface`),
+where it declares them: a sample is rejected where some joint is beyond its limit times
+``1 + INTERFACE_TOL``.
 """
 
 from __future__ import annotations
@@ -15,13 +24,19 @@ import numpy as np
 from atls.core.dynamics import Limits
 from atls.sim.log import VECTORS, Log
 
-__all__ = ["RunMetrics", "compute_metrics", "COMPLETION_TOL", "TORQUE_TOL"]
+__all__ = ["RunMetrics", "compute_metrics", "interface_figures", "COMPLETION_TOL", "TORQUE_TOL", "INTERFACE_TOL"]
 
 COMPLETION_TOL = 1e-6
 """x counts as at the end of the path within this distance (path units)."""
 
 TORQUE_TOL = 1e-9
 """Relative tolerance on a torque bound: a command at the bound to rounding is not beyond it."""
+
+INTERFACE_TOL = 0.01
+"""A sample counts as rejected by a real controller where a rate or acceleration exceeds its
+interface limit by more than 1 % of it: the published limits are rounded (libfranka checks its
+own less ``kLimitEps`` = 1e-3, under 0.014 % of any of them) and the finite difference over one
+sample is an estimate of what the controller differentiates."""
 
 
 @dataclass(frozen=True)
@@ -90,6 +105,25 @@ class RunMetrics:
     """Samples whose non-finite torque command was replaced by the previous torque."""
     velocity_clip_max: float = 0.0
     """Largest amount a joint velocity was clipped by (7) [joint units/s]."""
+    tau_rate_peak: float = 0.0
+    """Largest ``|tau_k - tau_{k-1}| / T`` of the applied torque over joints and samples [N m/s, or N/s]."""
+    jerk_peak: float = 0.0
+    """Largest ``|qddot_d,k - qddot_d,k-1| / T`` of the reference [joint units/s^3]."""
+    tau_rate_max_ratio: float | None = None
+    """Largest torque rate over its interface limit ``tau_rate_max`` (over joints and samples) [1];
+    ``None`` where the robot declares no such limit."""
+    tau_rate_rejected: int = 0
+    """Samples with some joint's torque rate beyond ``(1 + INTERFACE_TOL) tau_rate_max``."""
+    jerk_max_ratio: float | None = None
+    """Largest reference jerk over its interface limit ``qdddot_max`` [1]; ``None``: not declared."""
+    jerk_rejected: int = 0
+    """Samples with some joint's reference jerk beyond ``(1 + INTERFACE_TOL) qdddot_max``."""
+    accel_max_ratio: float | None = None
+    """Largest ``|qddot_d|`` over its interface limit ``qddot_max`` [1]; ``None``: not declared."""
+    accel_rejected: int = 0
+    """Samples with some joint's ``|qddot_d|`` beyond ``(1 + INTERFACE_TOL) qddot_max``."""
+    interface_rejected: int = 0
+    """Samples a real controller would reject: any of the three beyond its limit (each sample once)."""
 
     def as_dict(self) -> dict:
         """The figures by field name (what ``summary.json`` holds)."""
@@ -113,6 +147,40 @@ def _longest_run(flags: np.ndarray) -> int:
     padded = np.concatenate(([0], flags.astype(np.int8), [0]))
     edges = np.flatnonzero(np.diff(padded))
     return int(np.max(edges[1::2] - edges[0::2]))
+
+
+def _rates(a: np.ndarray, T: float) -> np.ndarray:
+    """``(a_k - a_{k-1}) / T`` for k >= 1, with a zero row for k = 0 (no difference there)."""
+    out = np.zeros_like(a)
+    if len(a) > 1:
+        out[1:] = np.diff(a, axis=0) / T
+    return out
+
+
+def _against(values: np.ndarray, limit: np.ndarray | None) -> tuple[float | None, np.ndarray]:
+    """The largest ``|value| / limit`` over joints and samples (``None`` without a limit) and, per
+    sample, whether some joint is beyond ``(1 + INTERFACE_TOL) limit``; NaN counts as neither."""
+    if limit is None:
+        return None, np.zeros(len(values), dtype=bool)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = np.abs(values) / np.asarray(limit, dtype=float)
+    rejected = (ratio > 1.0 + INTERFACE_TOL).any(axis=1) if ratio.size else np.zeros(len(values), dtype=bool)
+    return _max_or_zero(ratio), rejected
+
+
+def interface_figures(log: Log, limits: Limits) -> dict:
+    """The interface check of :class:`RunMetrics` (see the module text): peaks, ratios and rejected
+    samples of the torque rate, the reference jerk and the reference acceleration."""
+    tau_rate, jerk = _rates(log.tau, log.T), _rates(log.qddot_d, log.T)
+    figures: dict = {"tau_rate_peak": _max_or_zero(np.abs(tau_rate)), "jerk_peak": _max_or_zero(np.abs(jerk))}
+    any_rejected = np.zeros(log.length, dtype=bool)
+    for name, values, limit in (("tau_rate", tau_rate, limits.tau_rate_max), ("jerk", jerk, limits.qdddot_max),
+                                ("accel", log.qddot_d, limits.qddot_max)):
+        ratio, rejected = _against(values, limit)
+        figures[f"{name}_max_ratio"], figures[f"{name}_rejected"] = ratio, int(np.count_nonzero(rejected))
+        any_rejected |= rejected
+    figures["interface_rejected"] = int(np.count_nonzero(any_rejected))
+    return figures
 
 
 def _bound_figures(log: Log) -> dict:
@@ -173,4 +241,5 @@ def compute_metrics(log: Log, limits: Limits, x_end: float, r_t_end: float, *, d
         torque_held_samples=torque_held_samples,
         velocity_clip_max=velocity_clip_max,
         **_bound_figures(log),
+        **interface_figures(log, limits),
     )

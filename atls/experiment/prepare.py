@@ -47,6 +47,7 @@ from atls.experiment import builtins
 from atls.experiment.config import physics_steps_problem
 from atls.experiment.spec import ConfigWarning, Experiment, KindSpec, RunSpec
 from atls.sim import robot_data
+from atls.sim.dynamics3 import InverseDynamics3
 from atls.sim.gains import MIN_DAMPING, advise, check_gains
 from atls.sim.model_checks import ActuatorError, ModelMismatchError
 from atls.sim.robots import InverseDynamics, LimitsError, Robot, library_reason, load_robot
@@ -97,7 +98,7 @@ class Prepared:
         return scalers.ScalerContext(
             robot=self.robot, dynamics=dynamics, path=self.path, timelaw=self.timelaw,
             limits=self.robot.limits, kp=np.array(e.kp), kv=np.array(e.kv), T=e.sample_time,
-            duration=e.duration,
+            duration=e.duration, path_kind=e.path.kind,
         )
 
     def scaler(self, spec: RunSpec) -> BuiltScaler:
@@ -108,7 +109,8 @@ class Prepared:
                spec.friction_scale, e.kp, e.kv)
         built = self._built.get(key)
         if built is None:
-            dynamics = InverseDynamics(self.robot, spec.mass_scale, spec.friction_scale)
+            # with what the third-order constraints ask of the model too (RNEA derivatives, tool Jacobian)
+            dynamics = InverseDynamics3(self.robot, spec.mass_scale, spec.friction_scale)
             options = scalers.effective(spec.scaler, spec.options)
             built = BuiltScaler(scalers.build(spec.scaler, self.context(dynamics), options), dynamics, options)
             self._built[key] = built
@@ -131,11 +133,12 @@ def model_path(ref: str) -> Path:
 
 def _load_arguments(e: Experiment) -> tuple[Path, dict[str, Any]]:
     """The model file and the keyword arguments of :func:`~atls.sim.robots.load_robot` for ``e``: its
-    limit overrides, its plant options and, for a URDF, the welds and the tool frame (an alias's own
+    limit overrides (the interface limits too), its plant options, the tool frame and, for a URDF, the welds and the tool frame (an alias's own
     first, then the config's) and the effort / velocity overrides by joint name."""
     path = model_path(e.model)
     kwargs: dict[str, Any] = {k: list(v) for k, v in e.limits.items()}
-    kwargs.update(timestep=e.timestep, integrator=e.integrator)
+    kwargs.update(e.interface)  # qddot_max, qdddot_max, tau_rate_max (a number: every joint), tool_speed_max
+    kwargs.update(timestep=e.timestep, integrator=e.integrator, tool_frame=e.urdf.tool_frame)  # MJCF: body or site
     if robot_data.is_urdf_reference(e.model):
         alias = robot_data.resolve(e.model)[1] if e.model.startswith(robot_data.PREFIX) else None
         welded = alias.fixed_joints if alias else ()

@@ -15,7 +15,8 @@ from atls.core.errors import AtlsWarning
 from atls.sim.noise import NoiseSpec
 
 __all__ = ["ConfigWarning", "Experiment", "RunSpec", "KindSpec", "UrdfOptions", "INTEGRATORS", "MAX_SAMPLES",
-           "MIN_SAMPLES", "MAX_PHYSICS_STEPS", "SCALE_RANGE", "NAME_PATTERN", "MAX_MAGNITUDE", "SECTIONS"]
+           "MIN_SAMPLES", "MAX_PHYSICS_STEPS", "SCALE_RANGE", "NAME_PATTERN", "MAX_MAGNITUDE", "SECTIONS",
+           "INTERFACE_KEYS"]
 
 INTEGRATORS = ("RK4", "EULER", "IMPLICIT", "IMPLICITFAST")
 MAX_SAMPLES = 10_000_000
@@ -40,6 +41,11 @@ NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
 """Experiment and run names: portable file and entity names (letters, digits, ``. _ -``, not first)."""
 
 SECTIONS = ("experiment", "robot", "plant", "controller", "path", "timelaw", "run", "sweep", "expected")
+
+INTERFACE_KEYS = ("qddot_max", "qdddot_max", "tau_rate_max", "tool_speed_max")
+"""The ``[robot]`` keys of a real arm's interface limits (the fields of :class:`atls.core.dynamics.Limits`
+of the same names): joint acceleration [rad/s^2], joint jerk [rad/s^3], torque rate [N m/s] (a
+number for every joint or one per joint) and the tool frame's speed [m/s]."""
 
 
 class ConfigWarning(AtlsWarning):
@@ -71,8 +77,9 @@ class KindSpec:
 
 @dataclass(frozen=True)
 class UrdfOptions:
-    """The ``[robot]`` keys of a URDF model: the joints welded (at 0), the link of the tool
-    frame, and effort / velocity limits by joint name where the URDF has none."""
+    """The ``[robot]`` keys of a URDF model: the joints welded (at 0), the tool frame, and effort /
+    velocity limits by joint name where the URDF has none.  ``tool_frame`` applies to an MJCF model
+    too (a body or site of it; a URDF's link)."""
 
     fixed_joints: tuple[str, ...] = ()
     tool_frame: str | None = None
@@ -86,8 +93,9 @@ class Experiment:
 
     ``model`` is a portable reference (a built-in model's name, ``example-robot-data:<alias>`` or
     ``example-robot-data:<path under robots/>``) or the absolute path of an MJCF or URDF file;
-    ``limits`` the ``[robot]`` limit overrides (``tau_max`` ... one number per joint), ``urdf`` the
-    keys of a URDF model.
+    ``limits`` the ``[robot]`` limit overrides (``tau_max`` ... one number per joint), ``interface``
+    the interface-limit overrides (:data:`INTERFACE_KEYS`: a number, which for a per-joint limit
+    means every joint, or one number per joint), ``urdf`` the keys of a URDF model (and the tool frame).
     """
 
     source: Path
@@ -108,6 +116,7 @@ class Experiment:
     runs: tuple[RunSpec, ...]
     raw: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
     urdf: UrdfOptions = UrdfOptions()
+    interface: dict[str, float | tuple[float, ...]] = field(default_factory=dict)
 
     def run(self, name: str) -> RunSpec:
         """The run named ``name``; a KeyError where there is none."""

@@ -8,7 +8,8 @@ from typing import Any, Mapping
 from atls.experiment.metrics import RunMetrics
 from atls.experiment.provenance import provenance
 
-__all__ = ["SUMMARY_FIELDS", "summary_row", "error_row", "json_safe", "experiment_header", "robot_fields"]
+__all__ = ["SUMMARY_FIELDS", "summary_row", "error_row", "json_safe", "experiment_header", "robot_fields",
+           "interface_fields"]
 
 SUMMARY_FIELDS = ("e_max", "e_max_measured", "t_complete", "torque_saturation_s", "velocity_saturation_s")
 """The documented figures, first in every row (the other metrics follow)."""
@@ -54,11 +55,27 @@ def json_safe(v: Any) -> Any:
     return v
 
 
+def interface_fields(limits) -> dict[str, Any]:
+    """The interface limits a robot's :class:`~atls.core.dynamics.Limits` declare (``qddot_max``
+    [rad/s^2], ``qdddot_max`` [rad/s^3], ``tau_rate_max`` [N m/s] per joint; ``tool_speed_max``
+    [m/s]) and their ``source``; empty where none is declared."""
+    out: dict[str, Any] = {k: [float(x) for x in v] for k, v in limits.interface().items()}
+    if limits.tool_speed_max is not None:
+        out["tool_speed_max"] = float(limits.tool_speed_max)
+    if out:
+        out["source"] = limits.interface_source
+    return out
+
+
 def robot_fields(robot) -> dict[str, Any]:
-    """The robot as loaded: its name, joints, the simulator-consistency check and the load notes."""
+    """The robot as loaded: its name, joints, the simulator-consistency check, the load notes, its
+    interface limits (:func:`interface_fields`) and the name of its tool frame."""
     c = getattr(robot, "consistency", None)
+    limits, tool = getattr(robot, "limits", None), getattr(robot, "tool", None)
     return {"name": robot.name, "joints": list(robot.joint_names),
-            "consistency": None if c is None else c.as_dict(), "notes": list(getattr(robot, "notes", ()))}
+            "consistency": None if c is None else c.as_dict(), "notes": list(getattr(robot, "notes", ())),
+            "interface_limits": interface_fields(limits) if limits is not None else {},
+            "tool_frame": None if tool is None else tool.name}
 
 
 def experiment_header(experiment, robot=None) -> dict[str, Any]:

@@ -41,6 +41,7 @@ it declares them in an attribute ``atls_options`` (a tuple of ``Option``).
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import pkgutil
 from dataclasses import dataclass, field
@@ -88,11 +89,37 @@ class ScalerContext:
     T: float
     duration: float
     extras: dict[str, Any] = field(default_factory=dict)
+    path_kind: str | None = None
+    """The ``[path] kind`` the path was built from (named in a config error about the path)."""
+    constraints: tuple = ()
+    """Constraints of one's own the experiment declares (``[[constraint]]``, built from the
+    ``atls.constraints`` registry), for the third-order KBE beside those of the robot's limits."""
 
     def kbe(self, torque_margin: float = 0.0) -> KBE:
         """The KBE (9)-(15) of this run's dynamics model, path, limits and gains, with ``torque_margin``
         (:data:`TORQUE_MARGIN`)."""
         return KBE(self.dynamics, self.path, self.limits, self.kp, self.kv, torque_margin=torque_margin)
+
+    def kbe3(self, torque_margin: float = 0.0, rate_margin: float = 0.0, scaler: str = "a third-order scaler"):
+        """The third-order KBE (:class:`atls.core.kbe3.KBE3`) of this run: the KBE's torque and velocity
+        bounds, then every constraint the robot's limits declare (:func:`atls.core.constraints.from_limits`:
+        joint acceleration, joint jerk and torque rate, the last two shrunk by ``rate_margin``, and the
+        tool speed on the robot's tool frame) and the experiment's own :attr:`constraints`.  A
+        :class:`~atls.core.paths.MissingDerivatives` names the path kind when the path has no third
+        derivative."""
+        from atls.core.constraints import from_limits
+        from atls.core.kbe3 import KBE3
+        from atls.core.paths import require_derivatives
+
+        require_derivatives(self.path, 3, self.path_kind, f"the scaler {scaler!r}")
+        limits = self.limits
+        if limits.qdddot_max is not None:  # the reference jerk leaves room for the feedback, as the torque rate
+            limits = dataclasses.replace(limits, qdddot_max=limits.qdddot_max * (1.0 - rate_margin))
+        tool = getattr(self.robot, "tool", None)
+        frame_id = getattr(tool, "pin_frame_id", None)
+        own = from_limits(limits, frame_id=frame_id, rate_margin=rate_margin) + tuple(self.constraints)
+        return KBE3(self.dynamics, self.path, self.limits, self.kp, self.kv, torque_margin, constraints=own,
+                    path_kind=self.path_kind)
 
 
 ScalerFactory = Callable[[ScalerContext, dict[str, Any]], Scaler]

@@ -5,7 +5,8 @@
 aliases ``ur5`` and ``panda`` (:data:`atls.sim.robot_data.ALIASES`: the same URDF,
 welded joints and tool frame as ``example-robot-data:ur5``); ``models/planar_2r.xml``
 is written by hand.  Every model is an ordinary atls MJCF file (one motor per
-joint, the ``atls_velocity_limit`` numeric), so :func:`atls.sim.robots.load_robot`
+joint, the ``atls_velocity_limit`` numeric; Panda also Franka's interface limits as the
+numerics of :data:`atls.sim.robots.INTERFACE_NUMERICS`), so :func:`atls.sim.robots.load_robot`
 loads it into MuJoCo and Pinocchio's MJCF reader.  :func:`load_arm` adds: names
 instead of paths, the URDF's own Pinocchio model as the KBE model if asked
 (``pinocchio="urdf"``), and the URDF's joints in ``robot.extras``.
@@ -33,7 +34,7 @@ import pinocchio as pin
 from atls.sim import robot_data, urdf, urdf_robot
 from atls.sim.model_checks import TOOL
 from atls.sim.package_data import models_dir
-from atls.sim.robots import Robot, load_robot
+from atls.sim.robots import Robot, custom_text, load_robot
 
 __all__ = ["ARMS", "MODEL_NAMES", "TOOL_SITE", "ArmSource", "URDF_TEXT", "FIXED_JOINTS_TEXT", "add_visual_meshes",
            "arm_joints", "arm_model_path", "load_arm", "urdf_path"]
@@ -59,11 +60,13 @@ class ArmSource:
     """URDF joints welded in the model (at position 0)."""
     tool_frame: str = ""
     """URDF link that becomes the ``tool`` site."""
+    interface: robot_data.InterfaceLimits | None = None
+    """The real arm's interface limits the model declares (its numerics)."""
 
 
 def _generated(name: str) -> ArmSource:
     alias = robot_data.ALIASES[name]
-    return ArmSource(name, robot_data.share_relative(name), alias.fixed_joints, alias.tool_frame)
+    return ArmSource(name, robot_data.share_relative(name), alias.fixed_joints, alias.tool_frame, alias.interface)
 
 
 ARMS: dict[str, ArmSource] = {name: _generated(name) for name in ("ur5", "panda")}
@@ -93,19 +96,11 @@ def arm_joints(name: str) -> urdf.UrdfJoints:
     return urdf.read_joints(urdf.weld(urdf_path(name), ARMS[name].fixed_joints))
 
 
-def _custom_text(m: mujoco.MjModel, name: str) -> str | None:
-    i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TEXT, name)
-    if i < 0:
-        return None
-    adr, size = m.text_adr[i], m.text_size[i]
-    return bytes(m.text_data[adr : adr + size]).split(b"\0", 1)[0].decode()
-
-
 def _source_of(m: mujoco.MjModel) -> tuple[str, tuple[str, ...]] | None:
-    rel = _custom_text(m, URDF_TEXT)
+    rel = custom_text(m, URDF_TEXT)
     if not rel:
         return None
-    fixed = tuple((_custom_text(m, FIXED_JOINTS_TEXT) or "").split())
+    fixed = tuple((custom_text(m, FIXED_JOINTS_TEXT) or "").split())
     return rel, fixed
 
 

@@ -133,16 +133,21 @@ issue's acceleration, jerk, torque rate, tool speed) runs its own evaluator in t
 its terms copied into the kernel, until the kernel computes them."""
 
 
-def _kernel_kbe(scaler: Scaler) -> KBE | None:
-    """The scaler's KBE (its ``kbe``, :class:`atls.core.scaler.Scaler`) when the kernel can evaluate it:
-    a :class:`KBE` with the reference evaluator (not one of its own), the kernel's constraints and a
-    dynamics model whose RNEA the kernel's evaluator calls (:class:`atls.core.dynamics.RneaModels`)."""
-    kbe = scaler_kbe(scaler)
+def _kernel_kbe(scaler: Scaler) -> tuple[object, KBE] | None:
+    """The scaler's KBE (its ``kbe``, :class:`atls.core.scaler.Scaler`) and the second-order :class:`KBE` in it
+    (the KBE itself, or the ``kbe`` a third-order :class:`atls.core.kbe3.KBE3` holds for the torque and
+    velocity bounds), when the kernel can evaluate that one: the reference evaluator (not one of its own), the
+    kernel's constraints and a dynamics model whose RNEA the kernel's evaluator calls
+    (:class:`atls.core.dynamics.RneaModels`)."""
+    outer = scaler_kbe(scaler)
+    kbe = outer if isinstance(outer, KBE) else getattr(outer, "kbe", None)
     if not isinstance(kbe, KBE) or type(kbe.evaluator) is not ReferenceEvaluator:
         return None
     if kbe.kinds() != KERNEL_CONSTRAINTS or not isinstance(kbe.dynamics, RneaModels):
         return None
-    return kbe
+    if outer is not kbe and not callable(getattr(outer, "using", None)):
+        return None
+    return outer, kbe
 
 
 class _KernelEvaluator:
@@ -186,8 +191,10 @@ class LeanCycle:
         self.kernel = _make_kernel(_ccycle, log, data.qpos, data.qvel, data.ctrl,
                                    [self.g, self.v, self.a, self.q, self.qdot, self.b1, self.b2], sensor, controller,
                                    [int(j) for j in actuator_joint], [float(x) for x in actuator_gear], T, t0)
-        self.kbe = _kernel_kbe(scaler)
-        """The scaler's KBE, when the kernel computes it (:func:`_kernel_kbe`), else ``None``."""
+        found = _kernel_kbe(scaler)
+        self.outer, self.kbe = found if found is not None else (None, None)
+        """The scaler's KBE and the second-order KBE in it, when the kernel computes that one
+        (:func:`_kernel_kbe`), else ``None``."""
         self.sample_ns: list[int] = []
         """The durations of the timed ``sample`` calls (one in ``TIMED_MASK + 1``) [ns]."""
 
@@ -197,12 +204,12 @@ class LeanCycle:
             self.kernel.use_kbe(np.vstack([kbe.kp, kbe.kv, kbe.dynamics.friction, kbe.tau_min, kbe.tau_max,
                                            kbe.qdot_min, kbe.qdot_max]))
             # the scaler's ``kbe`` (Scaler protocol) is, for the run, the same KBE built with the kernel's evaluator
-            self.scaler.kbe = kbe.using(lambda same: _KernelEvaluator(same, self.kernel, self.terms, self.a))
+            self.scaler.kbe = self.outer.using(lambda same: _KernelEvaluator(same, self.kernel, self.terms, self.a))
         return self
 
     def __exit__(self, *exc) -> None:
         if self.kbe is not None:
-            self.scaler.kbe = self.kbe
+            self.scaler.kbe = self.outer
         self.sensor.dropouts += self.kernel.dropouts
         self.controller.held += self.kernel.held
         self.log.length = self.kernel.k

@@ -7,6 +7,10 @@ the folder is found from the installed distribution's file list, so a reference
 means the same file in any virtual environment on any machine (a Ray worker's).
 Mesh URIs ``package://example-robot-data/robots/...`` are relative to the
 package's ``share`` folder (:func:`package_file`).
+
+An alias may carry the interface limits of the real arm (:class:`InterfaceLimits`; the ``panda``
+alias Franka's): the installed URDF of the alias carries them whatever reference names it
+(:func:`alias_of`), and the generated ``models/panda.xml`` writes them as numerics.
 """
 
 from __future__ import annotations
@@ -16,14 +20,56 @@ import importlib.metadata
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
-__all__ = ["PREFIX", "DISTRIBUTION", "Alias", "ALIASES", "share_dir", "robots_dir", "share_relative",
-           "package_file", "reference_problem", "is_urdf_reference", "resolve"]
+__all__ = ["PREFIX", "DISTRIBUTION", "InterfaceLimits", "FRANKA_SOURCE", "FRANKA_PANDA", "Alias", "ALIASES",
+           "share_dir", "robots_dir", "share_relative", "package_file", "reference_problem", "is_urdf_reference",
+           "resolve", "alias_of"]
 
 PREFIX = "example-robot-data:"
 """Prefix of a model reference into the installed package."""
 
 DISTRIBUTION = "example-robot-data"
 _PACKAGE_URI = "package://"
+
+
+@dataclass(frozen=True)
+class InterfaceLimits:
+    """The limits a real arm's controller enforces on each command, by joint name, and where they
+    are published: what :class:`atls.core.dynamics.Limits`' optional fields get when the arm loads.
+
+    ``qddot_max`` [rad/s^2], ``qdddot_max`` [rad/s^3] and ``tau_rate_max`` [N m/s] hold one
+    symmetric limit per joint of ``joints``; ``tool_speed_max`` [m/s] bounds the tool frame's speed.
+    """
+
+    joints: tuple[str, ...]
+    qddot_max: tuple[float, ...] | None = None
+    qdddot_max: tuple[float, ...] | None = None
+    tau_rate_max: tuple[float, ...] | None = None
+    tool_speed_max: float | None = None
+    source: str = ""
+
+    PER_JOINT = ("qddot_max", "qdddot_max", "tau_rate_max")
+    """The per-joint fields, by the names of :class:`atls.core.dynamics.Limits`."""
+
+    def declared(self) -> dict[str, tuple[float, ...] | float]:
+        """The limits declared, by field name (per-joint ones in the order of :attr:`joints`)."""
+        keys = (*self.PER_JOINT, "tool_speed_max")
+        return {k: v for k in keys if (v := getattr(self, k)) is not None}
+
+
+FRANKA_SOURCE = "libfranka include/franka/rate_limiting.h"
+"""Where Franka publishes the Panda's interface limits (``kMaxTorqueRate``, ``kMaxJointJerk``,
+``kMaxJointAcceleration``, checked by libfranka every ``kDeltaT`` = 1e-3 s)."""
+
+# The published numbers, not less libfranka's kLimitEps (1e-3): that margin is below 0.014 % of each
+# limit, far inside the 1 % tolerance atls.experiment.metrics.INTERFACE_TOL judges a run with.
+FRANKA_PANDA = InterfaceLimits(
+    joints=tuple(f"panda_joint{i}" for i in range(1, 8)),
+    qddot_max=(15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0),
+    qdddot_max=(7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0),
+    tau_rate_max=(1000.0,) * 7,
+    source=FRANKA_SOURCE,
+)
+"""Franka's interface limits of the Panda (:data:`FRANKA_SOURCE`)."""
 
 
 @dataclass(frozen=True)
@@ -37,6 +83,8 @@ class Alias:
     tool_frame: str = ""
     """The URDF link where the ``tool`` site (and Pinocchio frame) goes."""
     note: str = ""
+    interface: InterfaceLimits | None = None
+    """The real arm's interface limits (``None``: none declared)."""
 
 
 ALIASES: dict[str, Alias] = {
@@ -45,7 +93,7 @@ ALIASES: dict[str, Alias] = {
     "ur5": Alias("ur_description/urdf/ur5_robot.urdf", (), "tool0"),
     "ur10": Alias("ur_description/urdf/ur10_robot.urdf", (), "tool0"),
     "panda": Alias("panda_description/urdf/panda.urdf", ("panda_finger_joint1", "panda_finger_joint2"),
-                   "panda_hand_tcp", "finger_joint2 mimics finger_joint1: both welded"),
+                   "panda_hand_tcp", "finger_joint2 mimics finger_joint1: both welded", FRANKA_PANDA),
     "z1": Alias("z1_description/urdf/z1.urdf", ("jointGripper",), "gripperMover",
                 "the SRDF's end effector is gripperMover (the welded jaw)"),
     "xarm7": Alias("xarm_description/urdf/xarm7.urdf", (), "link_eef"),
@@ -132,3 +180,13 @@ def resolve(ref: str) -> tuple[Path, Alias | None]:
     if not path.is_file():
         raise FileNotFoundError(f"{ref!r}: no file {path} in the installed {DISTRIBUTION}")
     return path, alias
+
+
+def alias_of(path: str | Path) -> Alias | None:
+    """The alias whose installed URDF is ``path`` (``None``: none is, or the package is not installed)."""
+    try:
+        target = Path(path).resolve()
+        robots = robots_dir().resolve()
+    except OSError:  # FileNotFoundError: not installed
+        return None
+    return next((a for a in ALIASES.values() if robots / a.urdf == target), None)

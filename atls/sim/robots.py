@@ -10,14 +10,22 @@ result is ``robot.consistency``).
 The dynamics of eq. (5), ``tau = H(q) qddot + c(q, qdot) + F qdot + g(q)``, come
 from Pinocchio's RNEA plus the viscous friction ``F`` read from the model's
 joint damping (RNEA itself ignores damping).
+
+A real arm's interface limits (``Limits.qddot_max``, ``qdddot_max``, ``tau_rate_max``,
+``tool_speed_max``) come from the model where it declares them (an MJCF's numerics
+:data:`INTERFACE_NUMERICS` and its text :data:`INTERFACE_SOURCE_TEXT`; the installed URDF of an
+example-robot-data alias, :attr:`atls.sim.robot_data.Alias.interface`), each overridden by the
+argument of :func:`load_robot` of its name.  The tool frame (``robot.tool``, a :class:`ToolFrame`)
+is a URDF link, or a body or site of an MJCF model, by default the model's ``tool`` site.
 """
 
 from __future__ import annotations
 
 import copy
+import math
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import mujoco
@@ -25,15 +33,28 @@ import numpy as np
 import pinocchio as pin
 
 from atls.core.dynamics import Limits
-from atls.sim import urdf_robot
-from atls.sim.model_checks import Consistency, ModelMismatchError, check_consistency, check_torque_motors
+from atls.sim import robot_data, urdf_robot
+from atls.sim.model_checks import (TOOL, TOOL_ATOL, Consistency, ModelMismatchError, check_consistency,
+                                   check_torque_motors)
 from atls.sim.urdf import Overrides
 
-__all__ = ["Limits", "LimitsError", "Robot", "UrdfSource", "InverseDynamics", "load_robot", "VELOCITY_LIMIT_NUMERIC",
-           "CLOCK_SENSOR", "library_reason"]
+__all__ = ["Limits", "LimitsError", "Robot", "UrdfSource", "ToolFrame", "InverseDynamics", "load_robot",
+           "VELOCITY_LIMIT_NUMERIC", "INTERFACE_NUMERICS", "INTERFACE_SOURCE_TEXT", "TOOL_FRAME_SITE", "CLOCK_SENSOR",
+           "custom_text", "library_reason"]
 
 VELOCITY_LIMIT_NUMERIC = "atls_velocity_limit"
 """Name of the MJCF ``<custom><numeric>`` holding the joint velocity bounds."""
+
+INTERFACE_NUMERICS = {"qddot_max": "atls_acceleration_limit", "qdddot_max": "atls_jerk_limit",
+                      "tau_rate_max": "atls_torque_rate_limit", "tool_speed_max": "atls_tool_speed_limit"}
+"""Names of the MJCF ``<custom><numeric>`` holding the interface limits, by the field of
+:class:`~atls.core.dynamics.Limits` they fill: one entry per joint, one for ``tool_speed_max``."""
+
+INTERFACE_SOURCE_TEXT = "atls_interface_source"
+"""MJCF ``<custom><text>`` naming where the interface limits come from (``Limits.interface_source``)."""
+
+TOOL_FRAME_SITE = "atls_tool_frame"
+"""The site added at the origin of an MJCF body named as the tool frame (MuJoCo's Jacobians are a site's)."""
 
 CLOCK_SENSOR = "atls_clock"
 """Clock sensor added to the plant model; the control callback uses it to tell
@@ -56,6 +77,26 @@ class UrdfSource:
     path: Path
     fixed_joints: tuple[str, ...] = ()
     tool_frame: str | None = None
+
+
+@dataclass(frozen=True)
+class ToolFrame:
+    """The robot's tool frame in both libraries: MuJoCo's site ``mj_site_id`` and Pinocchio's frame
+    ``pin_frame_id`` are the same point (checked at load).
+
+    ``name`` is what names it (a URDF link, an MJCF body or site); ``kind`` is ``"link"``, ``"body"``
+    or ``"site"``.  Its linear velocity is ``J_v(q) qdot`` (:meth:`linear_jacobian`).
+    """
+
+    name: str
+    kind: str
+    mj_site_id: int
+    pin_frame_id: int
+
+    def linear_jacobian(self, model: pin.Model, data: pin.Data, q: np.ndarray) -> np.ndarray:
+        """``J_v(q)`` (3 x n), the world-aligned linear part of the frame Jacobian of Pinocchio's
+        ``model`` (or a copy of it: :class:`InverseDynamics`' has the same frames)."""
+        return pin.computeFrameJacobian(model, data, q, self.pin_frame_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
 
 
 @dataclass
@@ -83,6 +124,8 @@ class Robot:
     """The URDF a robot was built from at load time (``None`` for an MJCF model)."""
     notes: tuple[str, ...] = ()
     """What loading changed or dropped (Coulomb friction, continuous joints, ...)."""
+    tool: ToolFrame | None = None
+    """The tool frame (``None``: the model has no default one and none was named)."""
 
     @property
     def n(self) -> int:
@@ -164,6 +207,85 @@ def _joint_limits_from_mujoco(m: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray
     return lo, hi
 
 
+def custom_text(m: mujoco.MjModel, name: str) -> str | None:
+    """The MJCF ``<custom><text name=...>`` of a compiled model (``None``: there is none)."""
+    i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TEXT, name)
+    if i < 0:
+        return None
+    adr, size = m.text_adr[i], m.text_size[i]
+    return bytes(m.text_data[adr : adr + size]).split(b"\0", 1)[0].decode()
+
+
+def _numeric(m: mujoco.MjModel, name: str) -> np.ndarray | None:
+    i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_NUMERIC, name)
+    if i < 0:
+        return None
+    adr, size = m.numeric_adr[i], m.numeric_size[i]
+    return np.array(m.numeric_data[adr : adr + size], dtype=float)
+
+
+def _interface_from_mujoco(m: mujoco.MjModel, path: Path) -> tuple[dict[str, np.ndarray | float], str | None]:
+    """The interface limits an MJCF model declares (:data:`INTERFACE_NUMERICS`) and their source
+    (:data:`INTERFACE_SOURCE_TEXT`, else the file's name)."""
+    out: dict[str, np.ndarray | float] = {}
+    for key, name in INTERFACE_NUMERICS.items():
+        data = _numeric(m, name)
+        if data is None:
+            continue
+        size = 1 if key == "tool_speed_max" else m.njnt
+        if data.size != size:
+            raise LimitsError(key, f"the model's numeric {name!r} has {data.size} entries, it needs {size} "
+                              f"(the model has {m.njnt} joints)")
+        out[key] = float(data[0]) if key == "tool_speed_max" else data
+    return out, (custom_text(m, INTERFACE_SOURCE_TEXT) or path.name) if out else None
+
+
+def _interface_from_alias(declared: robot_data.InterfaceLimits | None,
+                          names: Sequence[str]) -> dict[str, np.ndarray | float]:
+    """An alias's interface limits in the model's joint order; a joint it names no limit for
+    (one it does not know) is unlimited (inf)."""
+    if declared is None or not set(declared.joints) & set(names):
+        return {}
+    out: dict[str, np.ndarray | float] = {}
+    for key, values in declared.declared().items():
+        if key == "tool_speed_max":
+            out[key] = float(values)
+        else:
+            by_name = dict(zip(declared.joints, values))
+            out[key] = np.array([by_name.get(n, np.inf) for n in names], dtype=float)
+    return out
+
+
+def _interface_limits(declared: dict[str, np.ndarray | float], source: str | None,
+                      given: dict[str, float | Sequence[float] | None], n: int) -> dict:
+    """The interface fields of :class:`Limits`: the model's, each replaced by the one given (a
+    number: every joint; ``"none"``: dropped), checked (> 0; inf: that joint unlimited), and
+    ``interface_source``."""
+    out = dict(declared)
+    named = [k for k, v in given.items() if v is not None]
+    for key in named:
+        v = given[key]
+        if isinstance(v, str) and v == "none":  # dropped: no such limit, whatever the model declares
+            out.pop(key, None)
+        elif key == "tool_speed_max":
+            out[key] = float(v)
+        else:
+            a = np.full(n, float(v)) if np.ndim(v) == 0 else np.asarray(v, dtype=float)
+            if a.shape != (n,):
+                raise LimitsError(key, f"has {a.size} entries, the model has {n} joints")
+            out[key] = a
+    for key, v in out.items():
+        if key == "tool_speed_max":
+            if not (math.isfinite(v) and v > 0):
+                raise LimitsError(key, f"must be a finite number > 0, got {v}")
+        elif np.any(np.isnan(v)) or np.any(v <= 0):
+            raise LimitsError(key, f"must be > 0 for every joint, got {v.tolist()}")
+    kept = [k for k in declared if k not in named]
+    parts = ([source] if source and kept else []) + ([f"given: {', '.join(named)}"] if named else [])
+    return {**{k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in out.items()},
+            "interface_source": "; ".join(parts) or None}
+
+
 def _velocity_limits_from_mujoco(m: mujoco.MjModel) -> np.ndarray:
     for i in range(m.nnumeric):
         if mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_NUMERIC, i) == VELOCITY_LIMIT_NUMERIC:
@@ -243,6 +365,8 @@ class _Source:
     """Velocity bounds by joint name (URDF); ``None``: the MJCF's numeric."""
     notes: list[str]
     urdf: UrdfSource | None = None
+    interface: robot_data.InterfaceLimits | None = None
+    """The interface limits of a URDF's alias (:func:`atls.sim.robot_data.alias_of`); an MJCF's are numerics."""
 
 
 def _mjcf_source(path: Path, urdf_args: dict) -> _Source:
@@ -252,12 +376,64 @@ def _mjcf_source(path: Path, urdf_args: dict) -> _Source:
     return _Source(mujoco.MjSpec.from_file(str(path)), pin.buildModelFromMJCF(str(path)), None, [])
 
 
+def _mjcf_tool_site(spec: mujoco.MjSpec, path: Path, tool_frame: str | None) -> tuple[str, str, str, str] | None:
+    """Where the tool frame of an MJCF spec is: ``(name, kind, MuJoCo site, Pinocchio frame)``.
+
+    A named site is itself (Pinocchio's MJCF reader makes each site a frame of its name); a named
+    body gets the site :data:`TOOL_FRAME_SITE` at its origin (Pinocchio: the body's frame); without
+    a name, the model's ``tool`` site where it has one.  An unknown name is a :class:`LimitsError`
+    on ``tool_frame``.
+    """
+    if tool_frame is None:
+        return (TOOL, "site", TOOL, TOOL) if spec.site(TOOL) is not None else None
+    if spec.site(tool_frame) is not None:
+        return tool_frame, "site", tool_frame, tool_frame
+    body = spec.body(tool_frame)
+    if body is None or body == spec.worldbody:
+        bodies = ", ".join(b.name for b in spec.bodies if b.name and b.name != "world")
+        sites = ", ".join(x.name for x in spec.sites if x.name)
+        raise LimitsError("tool_frame", f"{path.name} has no moving body or site {tool_frame!r}; its bodies: "
+                          f"{bodies or 'none'}; its sites: {sites or 'none'}")
+    body.add_site(name=TOOL_FRAME_SITE)
+    return tool_frame, "body", TOOL_FRAME_SITE, tool_frame
+
+
+def _tool_frame(m: mujoco.MjModel, pm: pin.Model, where: tuple[str, str, str, str] | None) -> ToolFrame | None:
+    """The :class:`ToolFrame` of the compiled plant and Pinocchio's model, its site and frame checked
+    to coincide (within :data:`~atls.sim.model_checks.TOOL_ATOL`) at a state off every axis."""
+    if where is None:
+        return None
+    name, kind, site, frame = where
+    sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, site)
+    # a body is Pinocchio's BODY frame of its name, a site (MJCF reader) an OP_FRAME; a URDF's ``tool``
+    # frame is the one added (an OP_FRAME) or the link itself where the link is named ``tool``
+    ftype = {"body": pin.FrameType.BODY, "site": pin.FrameType.OP_FRAME}.get(kind)
+    by = (frame,) if ftype is None else (frame, ftype)
+    if sid < 0 or not pm.existFrame(*by):
+        if kind == "site" and name == TOOL and sid >= 0:
+            return None  # a default tool site Pinocchio's reader dropped: no default tool frame
+        raise LimitsError("tool_frame", f"Pinocchio's model has no frame {frame!r} for the tool frame {name!r}")
+    fid = pm.getFrameId(*by)
+    d, pd = mujoco.MjData(m), pm.createData()
+    # a fixed state away from zero (where symmetric placements could hide a wrong frame)
+    q = np.clip(0.3 + 0.1 * np.arange(m.nq), pm.lowerPositionLimit, pm.upperPositionLimit)
+    d.qpos[:] = q
+    mujoco.mj_kinematics(m, d)
+    pin.framesForwardKinematics(pm, pd, q)
+    gap = float(np.linalg.norm(d.site_xpos[sid] - pd.oMf[fid].translation))
+    if gap > TOOL_ATOL:
+        raise ModelMismatchError(f"the tool frame {name!r}: MuJoCo's site and Pinocchio's frame are {gap:.3g} m apart")
+    return ToolFrame(name, kind, int(sid), int(fid))
+
+
 def _urdf_source(path: Path, fixed_joints: Sequence[str], tool_frame: str | None, effort: Overrides,
                  velocity: Overrides) -> _Source:
     models = urdf_robot.build(path, fixed_joints=fixed_joints, tool_frame=tool_frame, effort=effort,
                               velocity=velocity)
     source = UrdfSource(path, tuple(fixed_joints), tool_frame or None)
-    return _Source(models.spec, models.pin_model, models.velocity, models.notes, source)
+    alias = robot_data.alias_of(path)
+    return _Source(models.spec, models.pin_model, models.velocity, models.notes, source,
+                   alias.interface if alias else None)
 
 
 def _joint_names(m: mujoco.MjModel) -> tuple[str, ...]:
@@ -294,15 +470,23 @@ def load_robot(
     tool_frame: str | None = None,
     effort: Overrides = None,
     velocity: Overrides = None,
+    qddot_max: float | Sequence[float] | None = None,
+    qdddot_max: float | Sequence[float] | None = None,
+    tau_rate_max: float | Sequence[float] | None = None,
+    tool_speed_max: float | None = None,
 ) -> Robot:
     """Load an MJCF or URDF (``.urdf``) model into MuJoCo and Pinocchio, and check both.
 
     Limits come from the model (actuator ranges and the ``atls_velocity_limit``
     numeric; a URDF's ``<limit>``); any given ``tau_*`` / ``qdot_*`` overrides them
     and a missing lower bound is the negated upper one.  The caller checks
-    ``robot.limits.problems()``.  URDF only: ``fixed_joints`` are welded at 0,
-    ``tool_frame`` is the link of the ``tool`` site and frame, ``effort`` /
-    ``velocity`` replace the URDF's limits (a mapping joint name -> value).
+    ``robot.limits.problems()``.  The interface limits ``qddot_max``, ``qdddot_max``,
+    ``tau_rate_max`` (a number for every joint, or one per joint) and ``tool_speed_max``
+    [m/s] override the model's (see the module text); they are checked here.
+    ``tool_frame`` names the tool frame (``robot.tool``): a URDF's link (of the ``tool``
+    site and frame), an MJCF's body or site (default: its ``tool`` site); a
+    ``tool_speed_max`` needs one.  URDF only: ``fixed_joints`` are welded at 0,
+    ``effort`` / ``velocity`` replace the URDF's limits (a mapping joint name -> value).
 
     Raises :class:`LimitsError` or :class:`~atls.sim.urdf.UrdfError` (their ``key`` names
     the argument), :class:`~atls.sim.model_checks.ActuatorError` for actuators that are
@@ -313,9 +497,10 @@ def load_robot(
     if _is_urdf(path):
         source = _urdf_source(path, fixed_joints, tool_frame, effort, velocity)
     else:
-        source = _mjcf_source(path, {"fixed_joints": fixed_joints, "tool_frame": tool_frame, "effort": effort,
-                                     "velocity": velocity})
+        source = _mjcf_source(path, {"fixed_joints": fixed_joints, "effort": effort, "velocity": velocity})
     spec = source.spec
+    tool_where = ((tool_frame, "link", TOOL, TOOL) if tool_frame else None) if _is_urdf(path) \
+        else _mjcf_tool_site(spec, path, tool_frame)
     _add_clock(spec)
     if timestep is not None:
         spec.option.timestep = timestep
@@ -333,11 +518,21 @@ def load_robot(
         raise ModelMismatchError(f"{path}: only 1-DoF joints (hinge, slide) are supported")
     given = {"tau_max": tau_max, "tau_min": tau_min, "qdot_max": qdot_max, "qdot_min": qdot_min}
     limits = _limits(mj_model, source.velocity, given)
+    declared, declared_source = ((_interface_from_alias(source.interface, names),
+                                  source.interface.source if source.interface else None) if _is_urdf(path)
+                                 else _interface_from_mujoco(mj_model, path))
+    interface = _interface_limits(declared, declared_source, {"qddot_max": qddot_max, "qdddot_max": qdddot_max,
+                                  "tau_rate_max": tau_rate_max, "tool_speed_max": tool_speed_max}, len(names))
+    limits = replace(limits, **interface)
     if (tau_max is not None or tau_min is not None) and not limits.problems():
         _set_motor_ranges(spec, names, limits.tau_min, limits.tau_max)
         mj_model = spec.compile()
     check_torque_motors(mj_model)
     consistency = check_consistency(mj_model, pin_model, velocity=limits.qdot_max)
+    tool = _tool_frame(mj_model, pin_model, tool_where)
+    if limits.tool_speed_max is not None and tool is None:
+        raise LimitsError("tool_frame", f"tool_speed_max bounds the tool frame's speed and {path.name} declares no "
+                          "tool frame: name one (a body or site of an MJCF model, a link of a URDF)")
     clock = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_SENSOR, CLOCK_SENSOR)
     return Robot(
         name=spec.modelname or path.stem,
@@ -351,4 +546,5 @@ def load_robot(
         consistency=consistency,
         urdf=source.urdf,
         notes=tuple(source.notes),
+        tool=tool,
     )

@@ -4,8 +4,9 @@ The end-effector path ``p(x)`` (with the start orientation held, or free) is
 solved by inverse kinematics with Pinocchio at ``samples`` uniform points of
 ``[0, x_end]``, each solve warm-started from the previous one so that the
 joint path is continuous, and the joint solutions are joined by a cubic spline
-in x (:class:`atls.core.paths.JointSpline`).  ``Gamma``, ``Gamma'`` and ``Gamma''``
-are the spline's own, exact derivatives; the end effector leaves ``p(x)``
+in x (:class:`atls.core.paths.JointSpline`).  ``Gamma``, ``Gamma'``, ``Gamma''`` and the
+piecewise constant ``Gamma'''`` (``derivatives = 3``, ``evaluate3``, inherited) are the spline's
+own, exact derivatives; the end effector leaves ``p(x)``
 between the knots by the interpolation error only, which ``max_task_error``
 measures.
 """

@@ -244,8 +244,9 @@ def check_resumable(table: Path, kept: Iterable[dict], jobs: Jobs) -> None:
     if (fmt is not None and fmt != TABLE_FORMAT) or any(not r.get("settings") for r in kept):
         raise ConfigError(table, "", f"was written by {'a newer' if (fmt or 0) > TABLE_FORMAT else 'an older'} "
                           f"version of atls (table format {fmt or 1}, this one writes {TABLE_FORMAT}): its rows do "
-                          "not record the settings they were run with the way this version checks them, so it cannot "
-                          "be resumed; pass --force to start over (or --out to write elsewhere)")
+                          "not record what this version checks and ranks by (the settings they were run with, the "
+                          "interface check's figures), so it cannot be resumed; pass --force to start over (or --out "
+                          "to write elsewhere)")
     expected = _settings_of(jobs)
     other = [(r, now) for r in kept if (now := expected(r)) is not None and r["settings"] != now]
     if other:

@@ -8,7 +8,10 @@ cell of the grid, its runs the Monte-Carlo seeds.  For each group,
 ``velocity_saturation_s`` the median, the 5th and 95th percentiles (linear
 interpolation, numpy's default) and the worst (largest) value over the runs
 that did not fail; ``t_complete`` also counts the runs that never completed
-the path (not in its percentiles).
+the path (not in its percentiles).  The interface check's figures (:data:`INTERFACE_METRICS`:
+the samples a real controller would reject, the largest torque-rate and jerk ratios to the
+robot's interface limits) are summarised the same way, over the runs whose robot declares the
+limit (a ratio is ``None`` otherwise); :func:`format_stats` prints them where some run has one.
 
 e_max is in the robot's joint units (m for slides, rad for hinges), given by the
 ``units`` the statistics are computed with.
@@ -24,9 +27,13 @@ import numpy as np
 from atls.experiment.tables import fmt, render
 from atls.sweep.parameters import BY_NAME
 
-__all__ = ["METRICS", "compute_stats", "format_stats"]
+__all__ = ["METRICS", "INTERFACE_METRICS", "compute_stats", "format_stats"]
 
-METRICS = ("e_max", "e_max_measured", "t_complete", "torque_saturation_s", "velocity_saturation_s")
+INTERFACE_METRICS = ("interface_rejected", "tau_rate_max_ratio", "jerk_max_ratio")
+"""The interface check's figures (:class:`atls.experiment.metrics.RunMetrics`) the statistics summarise."""
+
+METRICS = ("e_max", "e_max_measured", "t_complete", "torque_saturation_s", "velocity_saturation_s",
+           *INTERFACE_METRICS)
 
 
 def _summary(values: list[float]) -> dict[str, Any]:
@@ -82,7 +89,8 @@ def compute_stats(sweep, rows: Sequence[dict], e_unit: str) -> dict:
         "runs_failed": n_failed,
         "percentiles": "linear interpolation (numpy default) over the runs that did not fail",
         "units": {"e_max": e_unit, "e_max_measured": e_unit, "t_complete": "s", "torque_saturation_s": "s",
-                  "velocity_saturation_s": "s"},
+                  "velocity_saturation_s": "s", "interface_rejected": "samples", "tau_rate_max_ratio": "1",
+                  "jerk_max_ratio": "1"},
         "groups": groups,
     }
 
@@ -111,10 +119,20 @@ def format_stats(stats: dict) -> str:
                  for k, g in zip(keys, stats["groups"])],
                 groups=[("", len(key_heads)), ("t_complete [s]", 5), ("torque sat. [s]", 4),
                         ("velocity sat. [s]", 4)])
+    tables = [t1, "", t2]
+    if any(g.get(m, {}).get("n") for g in stats["groups"] for m in INTERFACE_METRICS[1:]):
+        tables += ["", render(None, [*key_heads, *q, *q, *q],
+                              [k + [fmt(g[m][s]) for m in INTERFACE_METRICS for s in q]
+                               for k, g in zip(keys, stats["groups"])],
+                              groups=[("", len(key_heads)), ("rejected samples", 4), ("torque rate / limit", 4),
+                                      ("jerk / limit", 4)])]
     b = stats.get("base_noise")
     noise = "" if b is None else (f"; noise scale 1 = {b['kind']} q_pp {b['q_pp']:g} {unit}, qdot_pp "
                                   f"{b['qdot_pp']:g} {unit}/s (peak to peak)")
     head = (f"== sweep {stats['experiment']}: {stats['runs_done']}/{stats['runs_planned']} runs, "
             f"{stats['runs_failed']} failed{noise} ==")
     foot = "percentiles over the runs that did not fail; t_complete n/a: runs that never completed the path"
-    return "\n".join([head, t1, "", t2, foot])
+    if len(tables) > 3:
+        foot += ("; rejected samples: those a real controller would reject (beyond the robot's interface limits), "
+                 "ratios: the largest over the limit")
+    return "\n".join([head, *tables, foot])

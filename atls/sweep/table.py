@@ -27,9 +27,11 @@ __all__ = ["TABLE_NAME", "TIMING_COLUMNS", "STRING_COLUMNS", "TABLE_FORMAT", "wr
 _META_KEY = b"atls"
 
 TABLE_NAME = "runs.parquet"
-TABLE_FORMAT = 2
-"""The format of a run table's rows: 2 records each row's ``settings`` and ``retry`` (1, unrecorded:
-the rows of atls before them, which a resumed sweep cannot check and refuses)."""
+TABLE_FORMAT = 3
+"""The format of a run table's rows: 3 adds the interface check's figures (``tau_rate_max_ratio`` ...
+``interface_rejected`` of :class:`atls.experiment.metrics.RunMetrics`, which the bench ranks by); 2
+records each row's ``settings`` and ``retry`` (1, unrecorded: the rows of atls before them).  A
+resumed sweep refuses a table of another format: its rows would be judged without what they lack."""
 TIMING_COLUMNS = ("wall_s", "realtime_factor")
 """Columns that depend on the machine, not on the run's parameters."""
 STRING_COLUMNS = frozenset({"run_id", "config_hash", "settings", "status", "error", "scaler", "name", "options",
