@@ -1,6 +1,8 @@
 """atls: online trajectory scaling of robot manipulators (Gerelli & Guarino Lo Bianco, IEEE TIE 2009).
 
-The filter: :class:`ATLSFilter`, :class:`Bounds`, :class:`Sample` (from :mod:`atls.core.filter`).
+The filter: :class:`ATLSFilter`, :class:`Bounds`, :class:`Sample` (from :mod:`atls.core.filter`); the
+third-order filter, the jerk its input: :class:`ATLSFilter3`, :class:`Bounds3`, :class:`Sample3`
+(:mod:`atls.core.filter3`), fed by :class:`KBE3` (:mod:`atls.core.kbe3`).
 Whole experiments from Python: :mod:`atls.api` (``from atls import api``; ``api.load``,
 ``api.prepare``, ``api.run``, ``api.compare``, ``api.sweep``, ...), from a config or from objects
 (``api.experiment(robot=api.robot(...), path=api.path(...), ...)``; the main classes are here too:
@@ -37,6 +39,8 @@ except importlib.metadata.PackageNotFoundError:  # a source tree that was never 
 
 _LAZY = {
     "ATLSFilter": "atls.core.filter", "Bounds": "atls.core.filter", "Sample": "atls.core.filter",
+    "ATLSFilter3": "atls.core.filter3", "Bounds3": "atls.core.filter3", "Sample3": "atls.core.filter3",
+    "KBE3": "atls.core.kbe3",
     "GeometricPath": "atls.core.paths", "TimeLaw": "atls.core.timelaws", "Limits": "atls.core.dynamics",
     "ConfigError": "atls.core.errors", "UsageError": "atls.core.errors",
     "Experiment": "atls.experiment.spec", "RunSpec": "atls.experiment.spec", "KindSpec": "atls.experiment.spec",

@@ -45,7 +45,7 @@ def test_build_checks_options_against_the_declaration(ctx):
     assert scalers.effective("none") == {}
 
 
-@pytest.mark.parametrize("name", ["atls", "atls_lookahead", "symmetric", "dahl_nielsen", "ruckig", "toppra"])
+@pytest.mark.parametrize("name", ["atls", "atls_lookahead", "symmetric", "dahl_nielsen", "ruckig", "toppra", "topp3", "ruckig_jerk"])
 def test_every_scaler_hands_terms_that_equal_eq8(ctx, name):
     """The protocol's promise: terms evaluated at this sample's (x, xdot) and measured (q, qdot),
     so that b1 xddot + b2 is the law (8) the controller would evaluate itself."""

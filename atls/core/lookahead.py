@@ -134,10 +134,12 @@ def path_dynamics(dynamics: Dynamics, path: GeometricPath, limits: Limits, x: np
     ``dynamics`` and the velocity bounds of ``limits`` (see the module text)."""
     n = path.n
     m = len(x)
-    out = {k: np.zeros((m, n)) for k in ("a", "b", "f", "g")}
-    cap = np.zeros(m)
     gam = np.zeros((3, n))
     zero = np.zeros(n)
+    path.evaluate(float(x[0]), gam)
+    rows = len(dynamics.inertia_times(gam[0], gam[1]))  # n, or more: a model with rows of its own appended
+    out = {k: np.zeros((m, rows)) for k in ("a", "b", "f", "g")}
+    cap = np.zeros(m)
     qmin, qmax = limits.qdot_min.tolist(), limits.qdot_max.tolist()
     for i, xi in enumerate(x):
         path.evaluate(float(xi), gam)

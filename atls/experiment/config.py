@@ -47,7 +47,7 @@ from pathlib import Path
 from typing import Any
 
 from atls import scalers
-from atls.core import paths, timelaws
+from atls.core import constraints, paths, timelaws
 from atls.core.errors import ConfigError, ParamError
 from atls.core.registry import UnknownName
 from atls.experiment import builtins
@@ -445,6 +445,17 @@ def _controller(file: Path, doc: dict) -> tuple[tuple[float, ...], tuple[float, 
     return kp, kv, torque_saturation
 
 
+def _constraints(file: Path, doc: dict) -> tuple[KindSpec, ...]:
+    """The ``[[constraint]]`` tables: constraints of one's own for the third-order KBE, each a ``kind`` of
+    :data:`atls.core.constraints.CONSTRAINTS` (a built-in, an ``atls.constraints`` entry point or
+    ``module:attribute``) and the keyword arguments of its constructor."""
+    raw = doc.get("constraint", [])
+    if not isinstance(raw, list) or not all(isinstance(t, dict) for t in raw):
+        raise ConfigError(file, "constraint", "must be an array of tables: [[constraint]] with kind = ...")
+    return tuple(_kind(file, _Reader(file, t, f"constraint[{i}]"), constraints.CONSTRAINTS)
+                 for i, t in enumerate(raw))
+
+
 def _runs(file: Path, doc: dict) -> tuple[RunSpec, ...]:
     runs_raw = doc.get("run")
     if not isinstance(runs_raw, list) or not runs_raw:
@@ -492,7 +503,7 @@ def parse_experiment(file: Path | str, doc: dict) -> Experiment:
         duration=duration, sample_time=sample_time, model=model, limits=limits, integrator=integrator,
         timestep=timestep, velocity_saturation=velocity_saturation, kp=kp, kv=kv,
         torque_saturation=torque_saturation, path=path, timelaw=timelaw, runs=_runs(file, doc), raw=doc,
-        urdf=urdf, interface=interface,
+        urdf=urdf, interface=interface, constraints=_constraints(file, doc),
     )
 
 

@@ -40,6 +40,7 @@ import mujoco
 import numpy as np
 
 from atls import scalers
+from atls.core.constraints import ConstraintError, build_constraint
 from atls.core.errors import ConfigError, GainWarning, ModelError, ParamError, last_line
 from atls.core.paths import KINDS as PATH_KINDS, GeometricPath
 from atls.core.timelaws import KINDS as TIMELAW_KINDS, TimeLaw
@@ -79,6 +80,8 @@ class Prepared:
     timelaw: TimeLaw
     _built: dict[tuple, BuiltScaler] = field(default_factory=dict, repr=False)
     warnings: list[str] = field(default_factory=list)
+    constraints: tuple = ()
+    """The experiment's own constraints (``[[constraint]]``), built (:func:`build_constraints`)."""
     """What the checks found that does not stop the runs (a duration shorter than the time-law,
     noise that drops most samples, unstable or badly damped gains), each also warned of."""
 
@@ -98,7 +101,7 @@ class Prepared:
         return scalers.ScalerContext(
             robot=self.robot, dynamics=dynamics, path=self.path, timelaw=self.timelaw,
             limits=self.robot.limits, kp=np.array(e.kp), kv=np.array(e.kv), T=e.sample_time,
-            duration=e.duration, path_kind=e.path.kind,
+            duration=e.duration, path_kind=e.path.kind, constraints=self.constraints,
         )
 
     def scaler(self, spec: RunSpec) -> BuiltScaler:
@@ -119,7 +122,8 @@ class Prepared:
     def variant(self, experiment: Experiment) -> "Prepared":
         """The same robot, path and time-law for ``experiment`` (other gains or runs; the same
         model, limits, path and time-law), sharing the scalers built so far."""
-        return Prepared(experiment, self.robot, self.path, self.timelaw, self._built, self.warnings)
+        return Prepared(experiment, self.robot, self.path, self.timelaw, self._built, self.warnings,
+                        build_constraints(experiment))
 
 
 def model_path(ref: str) -> Path:
@@ -384,6 +388,19 @@ def _build_scalers(prepared: Prepared) -> None:
                               f"{last_line(exc)}") from None
 
 
+def build_constraints(e: Experiment) -> tuple:
+    """The experiment's ``[[constraint]]`` tables built (:func:`atls.core.constraints.build_constraint`); a
+    :class:`ConfigError` naming ``constraint[i]`` and the parameter where one cannot be built."""
+    out = []
+    for i, spec in enumerate(e.constraints):
+        try:
+            out.append(build_constraint(spec.kind, spec.params))
+        except ConstraintError as exc:
+            raise ConfigError(e.source, f"constraint[{i}]" + (f".{exc.param}" if exc.param else ".kind"),
+                              str(exc)) from None
+    return tuple(out)
+
+
 def prepare(experiment: Experiment, *, build_scalers: bool = True) -> Prepared:
     """Build and check everything the runs of ``experiment`` need.
 
@@ -408,7 +425,7 @@ def prepare(experiment: Experiment, *, build_scalers: bool = True) -> Prepared:
     timelaw = build_kind(file, "timelaw", TIMELAW_KINDS, experiment.timelaw)
     _check_timelaw(file, path, timelaw)
     noise = _check_noise(experiment, robot, path)
-    prepared = Prepared(experiment, robot, path, timelaw)
+    prepared = Prepared(experiment, robot, path, timelaw, constraints=build_constraints(experiment))
     prepared.warnings = noise + _check_gains(experiment, robot, path) + _check_duration(experiment, timelaw)
     if build_scalers:
         _build_scalers(prepared)

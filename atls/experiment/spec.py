@@ -40,7 +40,7 @@ MAX_MAGNITUDE = 1e12
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
 """Experiment and run names: portable file and entity names (letters, digits, ``. _ -``, not first)."""
 
-SECTIONS = ("experiment", "robot", "plant", "controller", "path", "timelaw", "run", "sweep", "expected")
+SECTIONS = ("experiment", "robot", "plant", "controller", "path", "timelaw", "constraint", "run", "sweep", "expected")
 
 INTERFACE_KEYS = ("qddot_max", "qdddot_max", "tau_rate_max", "tool_speed_max")
 """The ``[robot]`` keys of a real arm's interface limits (the fields of :class:`atls.core.dynamics.Limits`
@@ -117,6 +117,8 @@ class Experiment:
     raw: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
     urdf: UrdfOptions = UrdfOptions()
     interface: dict[str, float | tuple[float, ...]] = field(default_factory=dict)
+    constraints: tuple[KindSpec, ...] = ()
+    """The ``[[constraint]]`` tables: constraints of one's own for the third-order scalers."""
 
     def run(self, name: str) -> RunSpec:
         """The run named ``name``; a KeyError where there is none."""

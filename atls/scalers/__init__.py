@@ -100,13 +100,15 @@ class ScalerContext:
         (:data:`TORQUE_MARGIN`)."""
         return KBE(self.dynamics, self.path, self.limits, self.kp, self.kv, torque_margin=torque_margin)
 
-    def kbe3(self, torque_margin: float = 0.0, rate_margin: float = 0.0, scaler: str = "a third-order scaler"):
+    def kbe3(self, torque_margin: float = 0.0, rate_margin: float = 0.0, scaler: str = "a third-order scaler",
+             *, feedback: bool = True):
         """The third-order KBE (:class:`atls.core.kbe3.KBE3`) of this run: the KBE's torque and velocity
         bounds, then every constraint the robot's limits declare (:func:`atls.core.constraints.from_limits`:
         joint acceleration, joint jerk and torque rate, the last two shrunk by ``rate_margin``, and the
         tool speed on the robot's tool frame) and the experiment's own :attr:`constraints`.  A
         :class:`~atls.core.paths.MissingDerivatives` names the path kind when the path has no third
-        derivative."""
+        derivative.  ``feedback=False`` leaves the feedback terms of (8) out of ``b2`` (11): the bounds of
+        the nominal motion, whose terms are then not the law (8)."""
         from atls.core.constraints import from_limits
         from atls.core.kbe3 import KBE3
         from atls.core.paths import require_derivatives
@@ -118,7 +120,8 @@ class ScalerContext:
         tool = getattr(self.robot, "tool", None)
         frame_id = getattr(tool, "pin_frame_id", None)
         own = from_limits(limits, frame_id=frame_id, rate_margin=rate_margin) + tuple(self.constraints)
-        return KBE3(self.dynamics, self.path, self.limits, self.kp, self.kv, torque_margin, constraints=own,
+        kp, kv = (self.kp, self.kv) if feedback else (np.zeros_like(self.kp), np.zeros_like(self.kv))
+        return KBE3(self.dynamics, self.path, self.limits, kp, kv, torque_margin, constraints=own,
                     path_kind=self.path_kind)
 
 
