@@ -30,6 +30,7 @@ nav:
   - Scalers and peers: scalers.md
   - Sweeps: sweeps.md
   - The benchmark: bench.md
+  - Third order: third_order.md
   - From Python: python.md
   - Extending: extending.md
   - The filter: filter.md

@@ -17,6 +17,11 @@ falls on both alike.  Prints the medians and 90th percentiles in microseconds,
 their ratio, and the load average; target on the Panda: lean <= 12 us.
 
     python benchmarks/control_cycle.py [--cycles 20000] [--scaler atls]
+    python benchmarks/control_cycle.py --versus atls,atls3 [--experiment panda_franka]
+
+``--versus a,b`` times the lean cycles of two scalers side by side instead (alternating blocks on
+one experiment, by default ``panda_franka``, whose Panda declares Franka's interface limits: the
+third-order scalers' KBE there holds every constraint) and prints their medians and ratio b / a.
 """
 
 from __future__ import annotations
@@ -36,7 +41,7 @@ from atls.sim.log import Log
 from atls.sim.noise import NoiseSpec, Sensor
 from atls.sim.plant import Plant
 from atls.experiment.prepare import prepare
-from atls.sim.robots import InverseDynamics
+from atls.sim.dynamics3 import InverseDynamics3
 
 from machine import load_average  # benchmarks/machine.py, beside this script
 
@@ -49,7 +54,7 @@ class _Case:
 
     def __init__(self, prepared, scaler_name: str, cycles: int, lean: bool) -> None:
         e, robot = prepared.experiment, prepared.robot
-        dyn = InverseDynamics(robot)
+        dyn = InverseDynamics3(robot)  # the third-order constraints' model (the same bits for the others)
         scaler = scalers.build(scaler_name, prepared.context(dyn))
         ctl = ComputedTorque(dyn, robot.limits, np.array(e.kp), np.array(e.kv))
         self.plant = plant = Plant(robot)
@@ -114,6 +119,24 @@ def time_cycles(name: str, cycles: int, scaler_name: str) -> tuple[list[float], 
     return t_ref, t_lean, s.robot.n
 
 
+def time_versus(name: str, cycles: int, first: str, second: str) -> tuple[list[int], list[int]]:
+    """Per-cycle times [ns] of the lean cycles of two scalers on ``name``, in alternating blocks."""
+    s = prepare(load_experiment(name), build_scalers=False)
+    blocks = max(1, cycles // BLOCK)
+    cases = [_Case(s, n, blocks * BLOCK, lean=True) for n in (first, second)]
+    times: tuple[list[int], list[int]] = ([], [])
+    gc.disable()
+    try:
+        for _ in range(blocks):
+            for case, out in zip(cases, times):
+                case.block(out)
+    finally:
+        gc.enable()
+        for case in cases:
+            case.close()
+    return times
+
+
 def _stats(ts: list[int]) -> tuple[float, float]:
     ts = sorted(ts)
     return statistics.median(ts) / 1e3, ts[int(0.9 * len(ts))] / 1e3
@@ -123,8 +146,23 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cycles", type=int, default=20000)
     ap.add_argument("--scaler", default="atls")
+    ap.add_argument("--versus", default=None, help="a,b: the lean cycles of two scalers side by side")
+    ap.add_argument("--experiment", default="panda_franka", help="the experiment of --versus")
     args = ap.parse_args()
     from atls.core.filter import IMPLEMENTATION
+    from atls.core.filter3 import IMPLEMENTATION as IMPLEMENTATION3
+
+    if args.versus:
+        a, b = args.versus.split(",")
+        print(f"lean control cycle without physics on {args.experiment}, {a} against {b}; filter cores "
+              f"{IMPLEMENTATION} / {IMPLEMENTATION3}, {args.cycles} cycles each; {load_average()}")
+        time_versus(args.experiment, 2 * BLOCK, a, b)  # warm-up, not timed
+        ta, tb = time_versus(args.experiment, args.cycles, a, b)
+        (ma, pa), (mb, pb) = _stats(ta), _stats(tb)
+        print(f"{a:<18} median {ma:8.2f} us  p90 {pa:8.2f} us")
+        print(f"{b:<18} median {mb:8.2f} us  p90 {pb:8.2f} us")
+        print(f"ratio {b} / {a}: {mb / ma:.2f} (median), {pb / pa:.2f} (p90); after: {load_average()}")
+        return
 
     print(f"control cycle without physics, scaler {args.scaler}, filter core {IMPLEMENTATION}, lean cycle "
           f"{cycle.IMPLEMENTATION}, {args.cycles} cycles each; {load_average()}")

@@ -37,7 +37,7 @@ def test_every_extension_is_named_after_its_source() -> None:
     # build a module that atls.core.compiled never imports (and the Python fall-back would run)
     settings = _setuptools()
     exts = {e["name"]: e["sources"] for e in settings["ext-modules"]}
-    assert sorted(exts) == ["atls.core._cfilter", "atls.sim._ccycle", "atls.sim._cplant"]
+    assert sorted(exts) == ["atls.core._cfilter", "atls.core._cfilter3", "atls.sim._ccycle", "atls.sim._cplant"]
     for name, sources in exts.items():
         assert sources == [name.replace(".", "/") + ".c"]
         assert (REPO_ROOT / sources[0]).is_file(), sources[0]
