@@ -1089,6 +1089,8 @@ def discover_schema() -> list[KeySpec]:
 
 
 NAN, INF = float("nan"), float("inf")
+INTERFACE_PER_JOINT = ("robot.qddot_max", "robot.qdddot_max", "robot.tau_rate_max")
+"""The interface limits: a number for every joint or one per joint (``"none"`` drops the model's)."""
 
 
 def lookup(doc: dict, key: str) -> Any:
@@ -1104,6 +1106,13 @@ def lookup(doc: dict, key: str) -> Any:
 def bad_values(spec: KeySpec, current: Any) -> list[tuple[str, Any]]:
     """(label, value) pairs that no sane config holds for this key, by its kind."""
     k = spec.kind
+    if spec.key in INTERFACE_PER_JOINT:  # a number (every joint), a list of one per joint, or "none"
+        n = len(current) if isinstance(current, list) else 2
+        return [("empty", []), ("string", "x"), ("bool", True), ("nan", NAN), ("zero", 0.0), ("negative", -1.0),
+                ("huge", 1e300), ("nan entry", [NAN] * n), ("huge entry", [1e300] * n), ("zero entry", [0.0] * n),
+                ("wrong length", [1.0] * (n + 1))]
+    if spec.key == "robot.tool_speed_max":
+        return [("list", [1.0]), ("string", "x"), ("zero", 0.0), ("negative", -1.0), ("nan", NAN), ("huge", 1e300)]
     if k == "str":
         return [("int", 5), ("list", ["a"]), ("bool", True)] + ([("empty", "")] if spec.default != "" else [])
     if k == "bool":

@@ -96,8 +96,10 @@ def bench(plugin_path, tmp_path_factory):
 def test_builtin_suites_load():
     std = load_suite("standard")
     assert [e.name for e in std.experiments] == ["paper_cartesian", "cartesian_too_fast", "planar_2r_spline",
-                                                  "planar_2r_too_fast", "ur5_ellipse", "panda_spline"]
-    assert std.scalers == ("none", "atls", "atls_lookahead", "symmetric", "dahl_nielsen", "ruckig", "toppra")
+                                                  "planar_2r_too_fast", "ur5_ellipse", "panda_spline",
+                                                  "panda_franka", "panda_jerk", "planar_2r_jerk"]
+    assert std.scalers == ("none", "atls", "atls_lookahead", "symmetric", "dahl_nielsen", "ruckig", "toppra",
+                           "atls3", "atls3_lookahead", "ruckig_jerk", "topp3")
     assert std.seeds == tuple(range(1, 31))
     quick = load_suite(REPO_ROOT / "experiments" / "quick.toml")
     assert quick.name == "quick" and len(quick.experiments) == 3

@@ -1,6 +1,6 @@
 """The package's compiled parts, each used only once it is checked: the filter core
-(``atls.core._cfilter``), the plant's substep loop (``atls.sim._cplant``) and the control cycle's kernel
-(``atls.sim._ccycle``).
+(``atls.core._cfilter``), the third-order filter's core (``atls.core._cfilter3``), the plant's substep loop
+(``atls.sim._cplant``) and the control cycle's kernel (``atls.sim._ccycle``).
 
 Each has a pure-Python reference with the same bits.  A compiled part is used where it imports,
 carries its interface version and passes its module's own check of bits; otherwise a
@@ -33,7 +33,7 @@ class FallbackWarning(RuntimeWarning):
 
 
 def load(name: str, version_name: str, version: int) -> tuple[ModuleType | None, str | None]:
-    """``atls.<name>`` (``name``: ``core._cfilter``, ``sim._cplant``, ``sim._ccycle``) when it imports and its ``version_name`` is ``version``: ``(module, None)``;
+    """``atls.<name>`` (``name``: ``core._cfilter``, ``core._cfilter3``, ``sim._cplant``, ``sim._ccycle``) when it imports and its ``version_name`` is ``version``: ``(module, None)``;
     ``(None, None)`` under ``ATLS_PURE_PYTHON``; else ``(None, why not)``."""
     if os.environ.get(PURE_PYTHON):
         return None, None
