@@ -6,11 +6,19 @@ acceleration, joint jerk, torque rate and tool speed the robot's limits carry, a
 one's own) into bounds on the path velocity, acceleration and jerk at the filter's state
 ``(x, xdot, xddot)``; one filter step toward ``(r, rdot, rddot)`` of the time-law follows.  The
 filter's input is the path jerk, so its acceleration, and with it the commanded torque, is
-continuous: the torque rate and the joint jerk stay within the limits a real arm's interface checks.
+continuous, and the torque rate and joint jerk it plans are within the limits a real arm's interface
+checks (how far the runs keep them: docs/third_order.md, "Results").
 
 The torque-rate and jerk bounds are the model's along the reference, without the feedback terms of
 (8); ``rate_margin`` keeps a fraction of both limits back for those terms and for noise, as
-``torque_margin`` does for the torque range.
+``torque_margin`` does for the torque range.  By default the bounds are those of the nominal motion
+(``feedback_in_bounds = false``), and the path acceleration and jerk bounds are capped
+(:func:`path_caps`); an empty acceleration range is given to the filter as its midpoint.
+
+What it cannot do yet: the acceleration and jerk bounds are state constraints for a filter driven by
+the jerk, and where they change by orders of magnitude within a few samples (``Gamma' -> 0`` at a
+clamped spline's end) the greedy filter's braking, planned on the current sample's bounds, fails and
+the path is lost; ``atls3_lookahead`` caps the velocity ahead of that.
 """
 
 from __future__ import annotations
