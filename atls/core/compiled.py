@@ -47,6 +47,23 @@ def load(name: str, version_name: str, version: int) -> tuple[ModuleType | None,
     return module, None
 
 
+
+def load_core(name: str, version_name: str, version: int, constants: dict, agrees, attribute: str, python: type,
+              what: str) -> tuple[type, str, str | None]:
+    """A filter's core: ``(core class, "C" or "Python", problem)``.  The compiled ``atls.<name>`` (:func:`load`)
+    is used when its ``CONSTANTS`` are ``constants`` and ``agrees(core)`` (its bits are the Python core's on the
+    module's check script); else the pure-Python ``python`` and why (``what`` names the module in that text)."""
+    module, problem = load(name, version_name, version)
+    if module is None:
+        return python, "Python", problem
+    if getattr(module, "CONSTANTS", None) != constants:
+        return python, "Python", f"{what} has other constants ({getattr(module, 'CONSTANTS', None)})"
+    core = getattr(module, attribute)
+    if not agrees(core):
+        return python, "Python", (f"{what} gives other bits than the Python core (compiled with floating-point "
+                                  "contraction or fast-math? it needs -ffp-contract=off)")
+    return core, "C", None
+
 def warn_fallback(problem: str, instead: str, category: type[FallbackWarning], stacklevel: int = 3) -> None:
     """Warn that ``instead`` runs because of ``problem`` (at the first use of the part that falls back).
 

@@ -327,17 +327,10 @@ _C_CONSTANTS = ("ACCEL_CAP", "ACCEL_LIMIT", "U_TINY", "ZERO_MARGIN", "V_LIMIT", 
 
 
 def _load_core():
-    """``(core class, implementation name, problem)``: the C core when it is usable."""
-    _cfilter, problem = compiled.load("core._cfilter", "CORE_VERSION", CORE_VERSION)
-    if _cfilter is None:
-        return PyCore, "Python", problem
-    ours = {k: getattr(pathfilter, k) for k in _C_CONSTANTS}
-    if getattr(_cfilter, "CONSTANTS", None) != ours:
-        return PyCore, "Python", f"atls.core._cfilter has other constants ({getattr(_cfilter, 'CONSTANTS', None)})"
-    if not _cores_agree(_cfilter.Core):
-        return PyCore, "Python", ("atls.core._cfilter gives other bits than the Python core (compiled with "
-                                  "floating-point contraction or fast-math? it needs -ffp-contract=off)")
-    return _cfilter.Core, "C", None
+    """``(core class, implementation name, problem)``: the C core when it is usable (:func:`compiled.load_core`)."""
+    return compiled.load_core("core._cfilter", "CORE_VERSION", CORE_VERSION,
+                              {k: getattr(pathfilter, k) for k in _C_CONSTANTS}, _cores_agree, "Core", PyCore,
+                              "atls.core._cfilter")
 
 
 # IMPLEMENTATION, C_CORE_PROBLEM (and _Core): plain module attributes once the check has run, on the

@@ -1077,16 +1077,9 @@ def _constants() -> dict[str, float]:
 
 
 def _load_core():
-    """``(core class, implementation name, problem)``: the C core when it is usable."""
-    _cfilter3, problem = compiled.load("core._cfilter3", "CORE_VERSION3", CORE_VERSION3)
-    if _cfilter3 is None:
-        return PyCore3, "Python", problem
-    if getattr(_cfilter3, "CONSTANTS", None) != _constants():
-        return PyCore3, "Python", f"atls.core._cfilter3 has other constants ({getattr(_cfilter3, 'CONSTANTS', None)})"
-    if not _cores_agree(_cfilter3.Core3):
-        return PyCore3, "Python", ("atls.core._cfilter3 gives other bits than the Python core (compiled with "
-                                   "floating-point contraction or fast-math? it needs -ffp-contract=off)")
-    return _cfilter3.Core3, "C", None
+    """``(core class, implementation name, problem)``: the C core when it is usable (:func:`compiled.load_core`)."""
+    return compiled.load_core("core._cfilter3", "CORE_VERSION3", CORE_VERSION3, _constants(), _cores_agree, "Core3",
+                              PyCore3, "atls.core._cfilter3")
 
 
 # IMPLEMENTATION, C_CORE_PROBLEM (and _Core): plain module attributes once the check has run, on the

@@ -114,9 +114,5 @@ class ATLS3Scaler:
         b = self.bounds(x, xdot, xddot, q, qdot)
         r, rdot, rddot = self.timelaw.evaluate(t)
         s = f.step(r, rdot, rddot, b)
-        return PathSample(s.x, s.xdot, s.xddot, r, rdot, Bounds(b.u_min, b.u_max, b.v_min, self.logged_v_max(b, x)),
+        return PathSample(s.x, s.xdot, s.xddot, r, rdot, Bounds(b.u_min, b.u_max, b.v_min, b.v_max),
                           s.infeasible, self.kbe.terms() if self.feedback else None)
-
-    def logged_v_max(self, b, x: float) -> float:
-        """The velocity bound the log records (the KBE's here)."""
-        return b.v_max

@@ -95,6 +95,3 @@ class ATLS3LookaheadScaler(ATLS3Scaler):
         b = super().bounds(x, xdot, xddot, q, qdot)
         v_here = min(b.v_max, self.profile(x))
         return b._replace(v_max=self._ahead(x, xdot, v_here))
-
-    def logged_v_max(self, b, x: float) -> float:
-        return min(b.v_max, self.profile(x))

@@ -66,7 +66,8 @@ from atls.core.bounds import shrunk_torque_range
 from atls.core.dynamics import Dynamics, Limits
 from atls.core.lookahead import PathDynamics, path_dynamics
 from atls.core.paths import GeometricPath, derivatives_of
-from atls.scalers import TORQUE_MARGIN, Option, PathSample, ScalerContext, register
+from atls.scalers import TORQUE_MARGIN, Option, ScalerContext, register
+from atls.scalers.toppra import PlayedBack
 
 __all__ = ["Topp3Scaler", "Topp3Profile", "Topp3Error", "topp3_profile", "segment_motion", "crossings",
            "path_derivatives", "DEFAULT_GRID_POINTS", "REL_TOL"]
@@ -359,7 +360,7 @@ def topp3_profile(path: GeometricPath, dynamics: Dynamics, limits: Limits, *, gr
     Option("grid_points", int, DEFAULT_GRID_POINTS, "gridpoints of copp-py's TOPP3 discretisation of the path",
            low=4),
 ))
-class Topp3Scaler:
+class Topp3Scaler(PlayedBack):
     """Playback of copp-py's third-order optimum, computed once from the robot, path and limits.
 
     ``torque_margin`` (default 0) shrinks the torque range the optimization may use, as for ``atls``;
@@ -383,9 +384,6 @@ class Topp3Scaler:
         self.timelaw = context.timelaw
         self.kbe = context.kbe(margin)
 
-    def reset(self) -> None:
-        pass
-
     def figures(self) -> dict[str, Any]:
         """The optimum's own figures, for ``atls compare``."""
         p = self.profile
@@ -393,8 +391,3 @@ class Topp3Scaler:
                 "topp3_velocity_ratio": p.velocity_ratio, "topp3_acceleration_ratio": p.acceleration_ratio,
                 "topp3_jerk_ratio": p.jerk_ratio, "topp3_torque_ratio": p.torque_ratio}
 
-    def sample(self, k: int, t: float, q: np.ndarray, qdot: np.ndarray) -> PathSample:
-        x, xdot, xddot = self.profile.evaluate(t)
-        bounds = self.kbe.evaluate(x, xdot, q, qdot)
-        r, rdot, _ = self.timelaw.evaluate(t)
-        return PathSample(x, xdot, xddot, r, rdot, bounds, bounds.u_max < bounds.u_min, self.kbe.terms())

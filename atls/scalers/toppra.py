@@ -48,7 +48,7 @@ from atls.core.paths import GeometricPath
 from atls.scalers import TORQUE_MARGIN, Option, PathSample, ScalerContext, register
 from atls.sim.robots import InverseDynamics
 
-__all__ = ["ToppraScaler", "TimeOptimalProfile", "time_optimal_profile"]
+__all__ = ["ToppraScaler", "PlayedBack", "TimeOptimalProfile", "time_optimal_profile"]
 
 
 if importlib.util.find_spec("toppra") is None:  # reported by the registry as unavailable, as an import would be
@@ -201,11 +201,26 @@ def time_optimal_profile(path: GeometricPath, dynamics: InverseDynamics, limits:
     return prof
 
 
+class PlayedBack:
+    """A profile computed offline, played back: at sample k the profile's ``(x, xdot, xddot)`` at ``t``, with
+    the KBE's bounds at that state (for the log; not used) and its computed-torque terms (the law (8)).
+    A subclass sets ``profile`` (``evaluate(t) -> (x, xdot, xddot)``), ``timelaw`` and ``kbe``."""
+
+    def reset(self) -> None:
+        pass
+
+    def sample(self, k: int, t: float, q: np.ndarray, qdot: np.ndarray) -> PathSample:
+        x, xdot, xddot = self.profile.evaluate(t)
+        bounds = self.kbe.evaluate(x, xdot, q, qdot)
+        r, rdot, _ = self.timelaw.evaluate(t)
+        return PathSample(x, xdot, xddot, r, rdot, bounds, bounds.u_max < bounds.u_min, self.kbe.terms())
+
+
 @register("toppra", options=(
     TORQUE_MARGIN,
     Option("grid_points", int, 1001, "gridpoints of TOPP-RA's discretisation of the path", low=3),
 ))
-class ToppraScaler:
+class ToppraScaler(PlayedBack):
     """Playback of the time-optimal profile, computed once from the robot, path and limits.
 
     ``torque_margin`` (default 0) shrinks the torque range the optimization may
@@ -223,17 +238,10 @@ class ToppraScaler:
         self.timelaw = context.timelaw
         self.kbe = context.kbe(margin)
 
-    def reset(self) -> None:
-        pass
-
     def figures(self) -> dict[str, Any]:
         """The optimum's own figures, for ``atls compare``."""
         p = self.profile
         return {"toppra_duration_s": p.duration, "toppra_iterations": p.iterations,
                 "toppra_torque_excess_rel": p.torque_excess_rel}
 
-    def sample(self, k: int, t: float, q: np.ndarray, qdot: np.ndarray) -> PathSample:
-        x, xdot, xddot = self.profile.evaluate(t)
-        bounds = self.kbe.evaluate(x, xdot, q, qdot)
-        r, rdot, _ = self.timelaw.evaluate(t)
-        return PathSample(x, xdot, xddot, r, rdot, bounds, bounds.u_max < bounds.u_min, self.kbe.terms())
+
